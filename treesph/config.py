@@ -284,6 +284,42 @@ GRAVITY = {
                                            "six values >= 0"),)),
     "leaf_size": Param("int", 16, None, "Most particles in a tree leaf (bucket).",
                        rules=(_ge(1),)),
+    "box": Param("float", None, "length", "Periodic cubic box side L for gravity (GADGET's "
+                 "BoxSize with PeriodicBoundariesOn): TreePM or Ewald forces with the mean "
+                 "density removed; particles live in [0, L)^3. Default: hydro.box when that is "
+                 "a cube, else open boundaries.", rules=(_gt(0),)),
+    "periodic_method": Param("str", "treepm", None, "Periodic gravity: TreePM (GADGET-2: "
+                             "mesh long range, tree short range) or direct summation with "
+                             "the Ewald correction (O(N^2), the reference).",
+                             choices=("treepm", "ewald")),
+    "pm_grid": Param("int", None, None, "TreePM mesh cells per side (GADGET's PMGRID). "
+                     "Default: the power of two at or above N^(1/3).", rules=(_ge(8),)),
+    "asmth": Param("float", 1.25, None, "TreePM split scale r_s in mesh cells (GADGET's "
+                   "ASMTH).", rules=(_gt(0),)),
+    "rcut": Param("float", 4.5, None, "TreePM short-range cut-off in units of r_s (GADGET's "
+                  "RCUT).", rules=(_gt(0),)),
+}
+
+COSMOLOGY = {
+    "enabled": Param("bool", False, None, "Comoving integration (GADGET's "
+                     "ComovingIntegrationOn): timestepping.t_begin, t_end and the output "
+                     "times are scale factors a, dt_max is the largest step in ln a, positions "
+                     "are comoving and velocities GADGET's u = v_pec / sqrt(a) in the ICs and "
+                     "snapshots. See docs/cosmology.md."),
+    "omega0": Param("float", 0.3, None, "Matter density parameter Omega_m (GADGET's "
+                    "Omega0).", rules=(_gt(0),)),
+    "omega_lambda": Param("float", 0.7, None, "Cosmological-constant density parameter "
+                          "(GADGET's OmegaLambda).", rules=(_ge(0),)),
+    "omega_baryon": Param("float", 0.0, None, "Baryon density parameter (GADGET's "
+                          "OmegaBaryon); recorded, used by IC generators.", rules=(_ge(0),)),
+    "hubble_param": Param("float", 0.7, None, "h = H0 / (100 km/s/Mpc) (GADGET's "
+                          "HubbleParam). H0 in code units follows from the units section "
+                          "with lengths in units of h^-1 (GADGET's convention: 1 kpc means "
+                          "1 kpc/h, so H0 = 0.1 in GADGET's units whatever h is).",
+                          rules=(_gt(0),)),
+    "H0": Param("float", None, None, "Hubble constant in code units (inverse code time). "
+                "Default: 100 km/s/Mpc in the units of the units section (lengths in h^-1); "
+                "give it for a dimensionless run.", rules=(_gt(0),)),
 }
 
 _HYDRO_ON = When(lambda c: c.sec["enabled"], "when enabled = true")
@@ -320,8 +356,10 @@ HYDRO = {
                         "signal velocity; GADGET-2's ArtBulkViscConst).", rules=(_ge(0),)),
     "viscosity_switch": Param("str", "balsara", None, "Viscosity switch: Balsara (1995) "
                               "against shear viscosity; Cullen & Dehnen (2010) time-dependent "
-                              "alpha in [alpha_min, alpha_visc]; or none.",
-                              choices=("balsara", "cullen_dehnen", "none")),
+                              "alpha in [alpha_min, alpha_visc]; disc: on receding pairs "
+                              "too, no switch, a Shakura-Sunyaev alpha_SS = alpha_visc h / "
+                              "(20 H) for discs (Lodato & Price 2010); or none.",
+                              choices=("balsara", "cullen_dehnen", "disc", "none")),
     "alpha_min": Param("float", 0.0, None, "Floor of the Cullen & Dehnen alpha.",
                        rules=(_ge(0),)),
     "conductivity": Param("float", 0.0, None, "Artificial conductivity alpha_u (Price 2008) "
@@ -554,6 +592,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "gravity": GRAVITY,
     "hydro": HYDRO,
     "external": EXTERNAL,
+    "cosmology": COSMOLOGY,
     "timestepping": TIMESTEPPING,
     "output": OUTPUT,
 }
@@ -570,6 +609,9 @@ SECTION_DOCS: dict[str, str] = {
     "external": "A fixed external potential acting on every particle (point mass, Hernquist, "
                 "NFW, isothermal, or a sum of them as [external.components.NAME] sub-tables); "
                 "its potential energy sum m Phi is in E_potential. See docs/external.md.",
+    "cosmology": "Comoving integration in an expanding background (GADGET-2's variables and "
+                 "drift/kick factors; H(a) from Omega0, OmegaLambda and the curvature). See "
+                 "docs/cosmology.md.",
     "timestepping": "KDK leapfrog on power-of-two block timesteps (GADGET-2).",
     "output": "Snapshots and diagnostics. Give either times, or interval (and optionally "
               "first); with neither, snapshots are written at t_begin and t_end.",

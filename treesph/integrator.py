@@ -79,6 +79,15 @@ def _predict(vel, acc, ti_begin, ti_end, ti_now, dtick, out):
 
 
 @njit(cache=True)
+def _predict_w(vel, acc, w, out):
+    """out[i] = vel[i] + acc[i] * w[i] (prediction with per-particle kick lengths)."""
+    for i in range(vel.shape[0]):
+        out[i, 0] = vel[i, 0] + acc[i, 0] * w[i]
+        out[i, 1] = vel[i, 1] + acc[i, 1] * w[i]
+        out[i, 2] = vel[i, 2] + acc[i, 2] * w[i]
+
+
+@njit(cache=True)
 def _kick_field(f, rate, idx, dt):
     """f[i] += rate[i] * dt[j] for i = idx[j] (a scalar evolved like the velocity)."""
     for j in range(idx.shape[0]):
@@ -199,6 +208,13 @@ class BlockLeapfrog:
         returns the largest step each particle may have. Opening steps are cut to it, and steps
         under way that end later than the next multiple of it are cut there (wake-up).
 
+    clock : optional object mapping the timeline variable T (the integrator's "time") to the
+        drift and kick lengths, for comoving integration (Springel 2005, sec. 3.2 / GADGET-2's
+        drift and kick factors): ``clock.drift(T0, T1)`` (scalar, the integral of dt / a^2),
+        ``clock.kick(T0, T1)`` and ``clock.field_kick(T0, T1)`` (arrays, drift too: the integrals of
+        dt / a for the canonical momentum and of dt for the evolved fields). T0 > T1 gives the
+        negative integral. None (default): every length is the T interval itself. With a
+        clock, ``timestep_fn`` must return steps in T. See :class:`treesph.cosmology.Clock`.
     restore : optional :meth:`state_dict` of an integrator built with the same settings
         (mode, dt_max, dt_fixed, max_bins, particle count, fields): the new integrator
         continues from it (restart from a checkpoint) instead of evaluating forces at
@@ -211,7 +227,7 @@ class BlockLeapfrog:
     def __init__(self, particles: Particles, forces: ForcesFn, *, dt_max=None, eta=0.025,
                  eps=None, max_bins: int = 30, dt_min=None, mode: str = "block", dt_fixed=None,
                  timestep_fn=None, t0: float = 0.0, callback=None, fields=None,
-                 limiter=None, restore=None):
+                 limiter=None, clock=None, restore=None):
         if not isinstance(particles, Particles):
             raise ValueError(f"BlockLeapfrog: particles must be a Particles, got {type(particles)}")
         n = particles.n
@@ -283,6 +299,9 @@ class BlockLeapfrog:
         if limiter is not None and not callable(limiter):
             raise ValueError(f"BlockLeapfrog: limiter must be callable, got {limiter!r}")
         self._limiter = limiter
+        if clock is not None and timestep_fn is None:
+            raise ValueError("BlockLeapfrog: a clock (comoving integration) needs timestep_fn")
+        self._clock = clock
         self.n_woken = 0  # steps cut short by the limiter's wake-up (diagnostic)
         self._timestep_fn = timestep_fn
         self._callbacks: list = []
@@ -380,8 +399,7 @@ class BlockLeapfrog:
         """Every particle's velocity at ``time``: exact for synchronised particles, the
         first-order prediction v_{1/2} + a (t - t_mid) for those mid-step."""
         out = np.empty_like(self.particles.vel)
-        _predict(self.particles.vel, self._acc, self._ti_begin, self._ti_end, self._ti,
-                 self._dtick, out)
+        self._predict_vel(out)
         if self._pending.shape[0]:
             out[self._pending] = self.particles.vel[self._pending]
         return out
@@ -401,15 +419,16 @@ class BlockLeapfrog:
         ti_next, m = _next_active(self._ti_end, self._active_buf)
         active = self._active_buf[:m].copy()
         if ti_next > self._ti:
-            drift(self.particles.pos, self.particles.vel, self._all,
-                  (ti_next - self._ti) * self._dtick)
+            if self._clock is None:
+                dt_drift = (ti_next - self._ti) * self._dtick
+            else:
+                dt_drift = self._clock.drift(self.time, self._T(ti_next))
+            drift(self.particles.pos, self.particles.vel, self._all, dt_drift)
             self._ti = int(ti_next)
-        _predict(self.particles.vel, self._acc, self._ti_begin, self._ti_end, self._ti,
-                 self._dtick, self._vpred)
+        self._predict_vel(self._vpred)
         self._predict_fields(None)
         self._evaluate(active, self.time, self._vpred)
-        half = 0.5 * (self._ti_end[active] - self._ti_begin[active]) * self._dtick
-        self._kick(active, half)  # close: v_e = v_1/2 + a_e dt/2
+        self._kick(active, *self._close_lengths(active))  # close: v_e = v_1/2 + a_e dt/2
         self._pending = active
         self._last_active = active
         self.n_steps += 1
@@ -570,19 +589,51 @@ class BlockLeapfrog:
 
     # ------------------------------------------------------------------ internals
 
-    def _kick(self, idx, dt):
+    def _kick(self, idx, dt, dt_fields=None):
         kick(self.particles.vel, self._acc, idx, dt)
+        dtf = dt if dt_fields is None else dt_fields
         for name, f in self._fields.items():
-            _kick_field(f, self._rates[name], idx, dt)
+            _kick_field(f, self._rates[name], idx, dtf)
+
+    def _T(self, ti):
+        """The timeline variable at tick(s) ti (float; half ticks allowed)."""
+        return self._t0 + ti * self._dtick
+
+    def _close_lengths(self, idx):
+        """Second-half kick lengths (velocity, fields) of particles idx: t_mid -> t_end."""
+        tb = self._ti_begin[idx]
+        te = self._ti_end[idx]
+        if self._clock is None:
+            return 0.5 * (te - tb) * self._dtick, None
+        tm = self._T(0.5 * (tb + te))
+        t1 = self._T(te)
+        return self._clock.kick(tm, t1), self._clock.field_kick(tm, t1)
+
+    def _predict_vel(self, out):
+        """Every particle's velocity predicted to the current tick (from mid-step)."""
+        if self._clock is None:
+            _predict(self.particles.vel, self._acc, self._ti_begin, self._ti_end, self._ti,
+                     self._dtick, out)
+            return
+        tm = self._T(0.5 * (self._ti_begin + self._ti_end))
+        w = self._clock.kick(tm, np.full(tm.shape, self.time))
+        _predict_w(self.particles.vel, self._acc, w, out)
 
     def _predict_fields(self, closed):
         """Predicted fields at the current tick (``closed``: particles already synchronised,
         None for the pending set)."""
         closed = self._pending if closed is None else closed
+        w = None
+        if self._clock is not None and self._fields:
+            tm = self._T(0.5 * (self._ti_begin + self._ti_end))
+            w = self._clock.field_kick(tm, np.full(tm.shape, self.time))
         for name, f in self._fields.items():
             out = self._fpred[name]
-            _predict_field(f, self._rates[name], self._ti_begin, self._ti_end, self._ti,
-                           self._dtick, out)
+            if w is None:
+                _predict_field(f, self._rates[name], self._ti_begin, self._ti_end, self._ti,
+                               self._dtick, out)
+            else:
+                np.add(f, self._rates[name] * w, out=out)
             if closed.shape[0]:
                 out[closed] = f[closed]
 
@@ -665,7 +716,13 @@ class BlockLeapfrog:
         self.n_limited += _assign_steps(idx, want, np.int64(self._ti), np.int64(stop), align,
                                         self.max_bins, self._ti_begin, self._ti_end, self._bins,
                                         half, self._dtick)
-        self._kick(idx, half)  # open: v_1/2 = v_b + a_b dt/2
+        half_f = None
+        if self._clock is not None:
+            t0 = np.full(idx.shape[0], self.time)
+            tm = self._T(0.5 * (self._ti_begin[idx] + self._ti_end[idx]))
+            half = self._clock.kick(t0, tm)
+            half_f = self._clock.field_kick(t0, tm)
+        self._kick(idx, half, half_f)  # open: v_1/2 = v_b + a_b dt/2
         self._pending = np.empty(0, dtype=np.int64)
         if limit is not None:
             self._wake(limit, idx)
@@ -690,14 +747,24 @@ class BlockLeapfrog:
         re-opened with the shorter step S': v += a_b (S' - S)/2 and x += that change times the
         time drifted since t_b (exactly as if S' had been chosen at t_b); fields likewise.
         """
-        s_old = self._ti_end[over] - self._ti_begin[over]
-        s_new = new_end - self._ti_begin[over]
-        dth = 0.5 * (s_new - s_old) * self._dtick
+        tb = self._ti_begin[over]
+        s_old = self._ti_end[over] - tb
+        s_new = new_end - tb
+        if self._clock is None:
+            dth = 0.5 * (s_new - s_old) * self._dtick
+            dthf = dth
+            drifted = (self._ti - tb) * self._dtick
+        else:
+            m_old = self._T(tb + 0.5 * s_old)
+            m_new = self._T(tb + 0.5 * s_new)
+            dth = self._clock.kick(m_old, m_new)
+            dthf = self._clock.field_kick(m_old, m_new)
+            drifted = self._clock.drift(self._T(tb), np.full(tb.shape, self.time))
         dv = self._acc[over] * dth[:, None]
         self.particles.vel[over] += dv
-        self.particles.pos[over] += dv * ((self._ti - self._ti_begin[over]) * self._dtick)[:, None]
+        self.particles.pos[over] += dv * drifted[:, None]
         for name, f in self._fields.items():
-            f[over] += self._rates[name][over] * dth
+            f[over] += self._rates[name][over] * dthf
         self._ti_end[over] = new_end
         return s_new
 
@@ -721,13 +788,11 @@ class BlockLeapfrog:
     def _close_now(self):
         """Force and second half kick, at the current tick, for the steps cut to end now."""
         active = np.setdiff1d(self._all, self._pending, assume_unique=True)
-        _predict(self.particles.vel, self._acc, self._ti_begin, self._ti_end, self._ti,
-                 self._dtick, self._vpred)
+        self._predict_vel(self._vpred)
         self._vpred[self._pending] = self.particles.vel[self._pending]  # already closed
         self._predict_fields(None)
         self._evaluate(active, self.time, self._vpred)
-        half = 0.5 * (self._ti_end[active] - self._ti_begin[active]) * self._dtick
-        self._kick(active, half)
+        self._kick(active, *self._close_lengths(active))
         self._pending = self._all.copy()
         self._last_active = active
         self.n_steps += 1

@@ -64,12 +64,19 @@ class State:
     time : the current time;
     fields : the evolved scalars (e.g. "entropy") at ``time``, predicted for particles
         mid-step, or None.
+    comoving, a, hubble : in a comoving run (docs/cosmology.md) True, the scale factor and
+        H(a); ``time`` is then ln a, positions comoving and ``vel`` the canonical momentum
+        p = a^2 dx/dt; a module returns comoving accelerations g such that dp = g int dt/a,
+        and timesteps in ln a.
     """
 
     particles: Particles
     vel: np.ndarray
     time: float
     fields: dict | None = None
+    comoving: bool = False
+    a: float = 1.0
+    hubble: float = 0.0
 
     @property
     def pos(self) -> np.ndarray:
@@ -84,6 +91,10 @@ class ForceModule:
     """
 
     name = "force module"
+
+    #: the run's :class:`treesph.comoving.Clock` in a comoving run (set by the Simulation
+    #: before :meth:`setup`), else None; a module that cannot run comoving raises in setup()
+    comoving = None
 
     def setup(self, particles: Particles, *, mode: str) -> None:
         """Called once before the first force evaluation (allocate per-particle state,
@@ -188,7 +199,8 @@ class SelfGravity(ForceModule):
     def __init__(self, *, method: str = "tree", G: float = 1.0, theta: float = 0.5,
                  criterion: str = "geometric", alpha: float = 0.005, quadrupole: bool = True,
                  kernel: str = "spline", leaf_size: int = _gravity.DEFAULT_LEAF_SIZE,
-                 eta: float = 0.025):
+                 eta: float = 0.025, box: float | None = None, periodic_method: str = "treepm",
+                 pm_grid: int | None = None, asmth: float = 1.25, rcut: float = 4.5):
         if method not in ("tree", "direct"):
             raise ValueError(f"SelfGravity: method must be 'tree' or 'direct', got {method!r}")
         if kernel not in ("spline", "plummer"):
@@ -208,6 +220,16 @@ class SelfGravity(ForceModule):
         self.kernel = kernel
         self.leaf_size = int(leaf_size)
         self.eta = float(eta)
+        if box is not None and not (math.isfinite(box) and box > 0):
+            raise ValueError(f"SelfGravity: box must be a finite side length > 0, got {box!r}")
+        if periodic_method not in ("treepm", "ewald"):
+            raise ValueError(f"SelfGravity: periodic_method must be 'treepm' or 'ewald', got "
+                             f"{periodic_method!r}")
+        self.box = None if box is None else float(box)
+        self.periodic_method = periodic_method
+        self.pm_grid = None if pm_grid is None else int(pm_grid)
+        self.asmth = float(asmth)
+        self.rcut = float(rcut)
         self._acc = None
         self._pot = None
         self._have_old = False
@@ -225,12 +247,27 @@ class SelfGravity(ForceModule):
         self._pot = np.zeros(n)
         self._have_old = False
 
+    def _periodic(self, p, active, every):
+        """TreePM or Ewald forces in the periodic cube (all particles; the mesh is global)."""
+        from .periodic import periodic_accelerations
+
+        L = self.box
+        np.mod(p.pos, L, out=p.pos)
+        p.pos[p.pos >= L] = 0.0  # mod can round up to L
+        acc, pot = periodic_accelerations(
+            p.pos, p.mass, p.softening, L, G=self.G, method=self.periodic_method,
+            theta=self.theta, pm_grid=self.pm_grid, asmth=self.asmth, rcut=self.rcut,
+            leaf_size=self.leaf_size)
+        return (acc, pot) if every else (acc[active], pot[active])
+
     def accelerations(self, state: State, active: np.ndarray):
         p = state.particles
         n = p.n
         every = active.shape[0] == n
         subset = None if every else active
-        if self.method == "direct":
+        if self.box is not None:
+            acc, pot = self._periodic(p, active, every)
+        elif self.method == "direct":
             acc, pot = _gravity.direct(p.pos, p.mass, p.softening, G=self.G, kernel=self.kernel,
                                        active=subset)
         else:
@@ -251,13 +288,27 @@ class SelfGravity(ForceModule):
         return acc, pot
 
     def timestep(self, state: State, acc: np.ndarray, active: np.ndarray):
-        return gravity_timestep(acc, state.particles.softening[active], self.eta)
+        dt = gravity_timestep(acc, state.particles.softening[active], self.eta)
+        if state.comoving:
+            # GADGET-2 (timestep.c): dt = sqrt(2 eta a eps / |a^-2 g|) in cosmic time, with
+            # eps comoving and g the comoving acceleration; in ln a: times H(a)
+            dt = dt * (state.hubble * state.a ** 1.5)
+        return dt
 
     def energy(self, state: State) -> dict[str, float]:
-        return {"potential": 0.5 * float(np.dot(state.particles.mass, self._pot))}
+        # comoving: the peculiar potential energy is 0.5 sum m phi_comoving / a
+        return {"potential": 0.5 * float(np.dot(state.particles.mass, self._pot)) / state.a}
 
     def describe(self) -> str:
         soft = f"{self.kernel} softening"
+        if self.box is not None:
+            how = ("TreePM" if self.periodic_method == "treepm" else
+                   "direct summation with the Ewald correction")
+            mesh = (f", mesh {self.pm_grid if self.pm_grid else 'auto'}^3, ASMTH = "
+                    f"{self.asmth:g}, RCUT = {self.rcut:g}, theta = {self.theta:g}"
+                    if self.periodic_method == "treepm" else "")
+            return (f"self-gravity: periodic cube L = {self.box:g}, {how}{mesh}, {soft}, "
+                    f"G = {self.G:.6g}")
         if self.method == "direct":
             return f"self-gravity: direct summation, {soft}, G = {self.G:.6g}"
         crit = (f"theta = {self.theta:g}" if self.criterion == "geometric" else
@@ -344,6 +395,11 @@ class Simulation:
         None (default) writes none; 0 writes one only when SIGTERM/SIGINT or
         :meth:`request_stop` stops the run; > 0 also every that many wall-clock seconds
         and at the end. Checkpoints are taken at synchronised times only.
+    cosmology : a :class:`treesph.cosmology.Cosmology` for a comoving run (docs/cosmology.md):
+        t_begin, t_end and output_times are then scale factors a, dt_max (and dt_fixed,
+        dt_min) steps in ln a; ``particles.vel`` holds the canonical momentum p = a^2 dx/dt
+        during the run (build with :func:`treesph.cosmology.canonical_from_gadget`), snapshots
+        store GADGET's u = p / a^(3/2).
     """
 
     def __init__(self, particles: Particles, modules: Sequence[ForceModule] = (), *,
@@ -352,7 +408,8 @@ class Simulation:
                  dt_min: float | None = None, output_dir=None,
                  output_times: Sequence[float] = (), snapshot_base: str = "snapshot",
                  diagnostics_every: int = 1, units=None, parameters: Mapping | None = None,
-                 name: str = "run", checkpoint_interval_s: float | None = None):
+                 name: str = "run", checkpoint_interval_s: float | None = None,
+                 cosmology=None):
         if not isinstance(particles, Particles):
             raise ValueError(f"Simulation: particles must be a Particles, got {type(particles)}")
         self.particles = particles
@@ -382,8 +439,20 @@ class Simulation:
             raise ValueError(f"Simulation: output times {outside} lie outside [t_begin, t_end] = "
                              f"[{self.t_begin!r}, {self.t_end!r}]")
         self.output_times = times
+        self.cosmology = cosmology
+        self.clock = None
+        if cosmology is not None:
+            from .comoving import Clock
+
+            if not self.t_begin > 0:
+                raise ValueError(f"Simulation: a comoving run's t_begin is the initial scale "
+                                 f"factor and must be > 0, got {t_begin!r}")
+            self.clock = Clock(cosmology.hubble, self.t_begin, self.t_end)
+            for m in self.modules:
+                m.comoving = self.clock
         if not isinstance(snapshot_base, str) or not snapshot_base or "/" in snapshot_base:
-            raise ValueError(f"Simulation: snapshot_base must be a file stem, got {snapshot_base!r}")
+            raise ValueError(f"Simulation: snapshot_base must be a file stem, got "
+                             f"{snapshot_base!r}")
         self.snapshot_base = snapshot_base
         if int(diagnostics_every) < 1:
             raise ValueError(f"Simulation: diagnostics_every must be >= 1, got {diagnostics_every}")
@@ -426,6 +495,25 @@ class Simulation:
         ts = cfg.timestepping
         modules: list[ForceModule] = []
         g = cfg.gravity
+        hy = cfg.hydro
+        cosmology = _make_cosmology(cfg, where)
+        if cosmology is not None and _particles is None:
+            from .cosmology import canonical_from_gadget
+
+            # GADGET's ICs hold u = v_pec / sqrt(a); the run evolves p = a^2 dx/dt
+            particles.vel[...] = canonical_from_gadget(particles.vel, ts.t_begin)
+        gbox = g.box
+        if gbox is None and hy.enabled and hy.box is not None and g.enabled:
+            sides = [float(b) for b in hy.box]
+            if len(set(sides)) != 1 or sides[0] <= 0:
+                raise ConfigError(f"{where}: hydro.box = {hy.box} with self-gravity: periodic "
+                                  "gravity needs a cubic box (three equal sides)",
+                                  key="hydro.box")
+            gbox = sides[0]
+        elif gbox is not None and hy.enabled and hy.box is not None and \
+                any(float(b) != gbox for b in hy.box):
+            raise ConfigError(f"{where}: gravity.box = {gbox!r} differs from hydro.box = "
+                              f"{hy.box}", key="gravity.box")
         if g.enabled:
             if g.softening_by_type is not None:
                 eps = np.asarray(g.softening_by_type, dtype=np.float64)[particles.ptype]
@@ -441,21 +529,21 @@ class Simulation:
             modules.append(SelfGravity(method=g.method, G=cfg.units.G, theta=g.theta,
                                        criterion=g.criterion, alpha=g.alpha,
                                        quadrupole=g.quadrupole, kernel=g.kernel,
-                                       leaf_size=g.leaf_size, eta=ts.eta))
-        hy = cfg.hydro
-        box_size = 0.0
+                                       leaf_size=g.leaf_size, eta=ts.eta, box=gbox,
+                                       periodic_method=g.periodic_method, pm_grid=g.pm_grid,
+                                       asmth=g.asmth, rcut=g.rcut))
+        box_size = 0.0 if gbox is None or not g.enabled else float(gbox)
         if hy.enabled:
             modules.append(_make_sph(cfg, particles, where))
             if hy.box is not None:
                 box_size = float(max(hy.box))
-                if g.enabled:
-                    raise ConfigError(f"{where}: hydro.box (periodic) with self-gravity needs "
-                                      "periodic gravity (TreePM), which treesph does not have "
-                                      "yet; set gravity.enabled = false", key="hydro.box")
         from .external import from_config as _external_from_config  # it imports this module
 
         ext = _external_from_config(cfg, where)
         if ext is not None:
+            if cosmology is not None:
+                raise ConfigError(f"{where}: external potentials are not available in comoving "
+                                  "runs (cosmology.enabled = true)", key="external.type")
             modules.append(ext)
         out = cfg.output
         sim = cls(particles, modules, t_end=ts.t_end, t_begin=ts.t_begin, dt_max=ts.dt_max,
@@ -464,7 +552,7 @@ class Simulation:
                   output_times=out.times, snapshot_base=out.snapshot_base,
                   diagnostics_every=out.diagnostics_every, units=cfg.units,
                   parameters=cfg.to_dict(), name=cfg.run.name,
-                  checkpoint_interval_s=out.checkpoint_interval_s)
+                  checkpoint_interval_s=out.checkpoint_interval_s, cosmology=cosmology)
         sim.box_size = box_size
         try:
             for m in modules:
@@ -513,8 +601,22 @@ class Simulation:
                          f"{self.output_dir / 'restart'}")
         return lines
 
+    def _T(self, t: float) -> float:
+        """The integrator's timeline value of a user time (ln a in a comoving run)."""
+        return math.log(t) if self.clock is not None else t
+
+    def _label(self, T: float) -> float:
+        """The user time (scale factor in a comoving run) of a timeline value."""
+        return math.exp(T) if self.clock is not None else T
+
+    def _mkstate(self, vel, T, fields=None) -> State:
+        if self.clock is None:
+            return State(self.particles, vel, T, fields)
+        return State(self.particles, vel, T, fields, comoving=True, a=math.exp(T),
+                     hubble=self.clock.hubble(T))
+
     def _forces(self, pos, vel, active, t, fields=None):
-        state = State(self.particles, vel, t, fields)
+        state = self._mkstate(vel, t, fields)
         na = active.shape[0]
         acc = np.zeros((na, 3))
         pot = np.zeros(na)
@@ -551,12 +653,12 @@ class Simulation:
         return limit
 
     def _synchronise(self, integ: BlockLeapfrog) -> None:
-        state = State(self.particles, self.particles.vel, integ.time)
+        state = self._mkstate(self.particles.vel, integ.time)
         for m in self.modules:
             m.synchronise(state)
 
     def _timestep(self, pos, vel, acc, active, t):
-        state = State(self.particles, vel, t)
+        state = self._mkstate(vel, t)
         dt = np.full(active.shape[0], np.inf)
         for m in self.modules:
             d = m.timestep(state, acc, active)
@@ -567,8 +669,9 @@ class Simulation:
     def _row(self, integ: BlockLeapfrog, t_wall0: float) -> dict:
         p = self.particles
         self._synchronise(integ)
-        state = State(p, p.vel, integ.time)
-        ekin = p.kinetic_energy()
+        state = self._mkstate(p.vel, integ.time)
+        # comoving: the peculiar kinetic energy, v_pec = p / a
+        ekin = p.kinetic_energy() / state.a ** 2
         gas = p.ptype == 0
         etherm = float(np.dot(p.mass[gas], p.u[gas]))
         epot = 0.0
@@ -581,7 +684,8 @@ class Simulation:
         ang = p.angular_momentum()
         bmin, bmax, nb = bin_summary(integ.bin_histogram())
         return {
-            "time": integ.time, "step": integ.n_steps, "n_active": int(integ.active.shape[0]),
+            "time": self._label(integ.time), "step": integ.n_steps,
+            "n_active": int(integ.active.shape[0]),
             "E_kinetic": ekin, "E_thermal": etherm, "E_potential": epot, "E_total": etot,
             "dE_rel": float("nan"),
             "p_x": mom[0], "p_y": mom[1], "p_z": mom[2],
@@ -630,7 +734,7 @@ class Simulation:
 
         def on_step(integ):
             if bar is not None:
-                bar.update(integ.time - self.t_begin - bar.n)
+                bar.update(integ.time - self._T(self.t_begin) - bar.n)
             for cb in self._callbacks:
                 cb(self, integ)
             if not integ.synchronised():
@@ -646,13 +750,13 @@ class Simulation:
             """A row exactly at an output time (or t_end), all particles synchronised."""
             held = lp.held
             if held is not None and held["step"] == integ.n_steps:
-                held["time"] = t_exact  # the step that reached t: its clock was snapped to t
+                held["time"] = self._label(t_exact)  # the step that reached t: snapped to t
                 held["wall_s"] = _time.perf_counter() - t_wall0
             else:
                 if held is not None:
                     emit(held)
                 held = self._row(integ, t_wall0)
-                held["time"] = t_exact
+                held["time"] = self._label(t_exact)
                 lp.last_row_step = integ.n_steps
             emit(held)
             lp.held = None
@@ -668,13 +772,14 @@ class Simulation:
                 integ = BlockLeapfrog(self.particles, self._forces, dt_max=self.dt_max,
                                       eta=self.eta, max_bins=self.max_bins, dt_min=self.dt_min,
                                       mode=self.mode, dt_fixed=self.dt_fixed,
-                                      timestep_fn=self._timestep, t0=self.t_begin,
+                                      timestep_fn=self._timestep, t0=self._T(self.t_begin),
+                                      clock=self.clock,
                                       fields=self._fields(), limiter=self._limiter(),
                                       restore=None if restored is None else
                                       restored["integrator"])
                 self.integrator = integ
                 if restored is None:
-                    at_output(integ, self.t_begin)
+                    at_output(integ, self._T(self.t_begin))
                 else:
                     log.info("resuming at t = %.10g (step %d) from %s", integ.time,
                              integ.n_steps, restored["file"])
@@ -682,11 +787,12 @@ class Simulation:
                 if progress:
                     from tqdm import tqdm
 
-                    bar = tqdm(total=self.t_end - self.t_begin, unit="t", file=sys.stderr,
+                    bar = tqdm(total=self._T(self.t_end) - self._T(self.t_begin),
+                               unit="ln a" if self.clock is not None else "t", file=sys.stderr,
                                dynamic_ncols=True, desc=self.name, initial=0,
                                bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.4g}/"
                                           "{total:.4g} [{elapsed}<{remaining}]")
-                    bar.update(integ.time - self.t_begin)
+                    bar.update(integ.time - self._T(self.t_begin))
                 stops = self._stops()
                 for i in range(lp.i_stop, len(stops)):
                     lp.i_stop = i
@@ -698,7 +804,8 @@ class Simulation:
                         stepped = True
                         integ.advance_to(t_stop)
                         at_output(integ, integ.time)
-                    if lp.k_out < len(self.output_times) and t_stop == self.output_times[lp.k_out]:
+                    if lp.k_out < len(self.output_times) and \
+                            t_stop == self._T(self.output_times[lp.k_out]):
                         if self.output_dir is not None:
                             lp.snapshots.append(Path(self._write_snapshot(lp.k_out, integ)).name)
                         lp.k_out += 1
@@ -712,7 +819,7 @@ class Simulation:
             finally:
                 if bar is not None:
                     if self.integrator is not None:
-                        bar.update(self.integrator.time - self.t_begin - bar.n)
+                        bar.update(self.integrator.time - self._T(self.t_begin) - bar.n)
                     bar.close()
                 if writer is not None:
                     writer.close()
@@ -725,7 +832,7 @@ class Simulation:
             steps=integ.n_steps, force_evals=integ.n_force_evals, wall_s=wall,
             energy_error=float(de[-1]),
             max_energy_error=float(np.nanmax(np.abs(de))) if np.isfinite(de).any() else math.nan,
-            t_end=integ.time, n_particles=self.particles.n, snapshots=snapshots,
+            t_end=self._label(integ.time), n_particles=self.particles.n, snapshots=snapshots,
             diagnostics=(str(self.output_dir / DIAGNOSTICS_FILE)
                          if self.output_dir is not None else None))
         log.info("done: %d steps, %d force evaluations (%.3g per second), %.3g s wall, "
@@ -739,6 +846,7 @@ class Simulation:
         stops = list(self.output_times)
         if not stops or stops[-1] < self.t_end:
             stops.append(self.t_end)
+        stops = [self._T(t) for t in stops]
         return stops
 
     # ------------------------------------------------------------------ checkpoints, stopping
@@ -1018,11 +1126,24 @@ class Simulation:
         extra: dict = {}
         for m in self.modules:
             extra.update(m.snapshot_fields())
-        write_snapshot(path, self.particles, time=integ.time, units=self.units,
+        parts = self.particles
+        cosmo = {}
+        t = integ.time
+        if self.clock is not None:
+            from .cosmology import gadget_from_canonical
+
+            a = math.exp(t)
+            t = a
+            parts = parts.copy()
+            parts.vel[...] = gadget_from_canonical(self.particles.vel, a)
+            c = self.cosmology
+            cosmo = {"redshift": 1.0 / a - 1.0, "omega0": c.omega0,
+                     "omega_lambda": c.omega_lambda, "hubble_param": c.hubble_param}
+        write_snapshot(path, parts, time=t, units=self.units,
                        parameters=self.parameters, acceleration=np.array(integ.acc),
                        potential=np.array(integ.pot), box_size=self.box_size,
-                       extra_gas_fields=extra or None)
-        log.info("snapshot %s at t = %.6g", path, integ.time)
+                       extra_gas_fields=extra or None, **cosmo)
+        log.info("snapshot %s at t = %.6g", path, t)
         return str(path)
 
 
@@ -1125,6 +1246,34 @@ def _make_sph(cfg: Config, particles: Particles, where: str) -> ForceModule:
                h_max=hy.h_max if hy.h_max is not None else math.inf,
                h_tolerance=hy.h_tolerance, limiter=hy.limiter, limiter_factor=hy.limiter_factor,
                u_min=hy.min_u)
+
+
+def _make_cosmology(cfg: Config, where: str):
+    """The :class:`treesph.cosmology.Cosmology` of a comoving run, or None."""
+    c = cfg.cosmology
+    if not c.enabled:
+        return None
+    from .cosmology import Cosmology
+
+    ts = cfg.timestepping
+    if not ts.t_begin > 0:
+        raise ConfigError(f"{where}: timestepping.t_begin is the initial scale factor in a "
+                          f"comoving run and must be > 0, got {ts.t_begin!r}",
+                          key="timestepping.t_begin", value=ts.t_begin)
+    try:
+        if c.H0 is not None:
+            return Cosmology(omega0=c.omega0, omega_lambda=c.omega_lambda,
+                             hubble_param=c.hubble_param, omega_baryon=c.omega_baryon,
+                             hubble0=c.H0)
+        if cfg.units.is_dimensionless:
+            raise ConfigError(f"{where}: cosmology.H0 is required in a dimensionless run (no "
+                              "[units]): give H0 in code units", key="cosmology.H0")
+        return Cosmology.from_units(cfg.units, c.omega0, c.omega_lambda, c.hubble_param,
+                                    omega_baryon=c.omega_baryon)
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(f"{where}: cosmology: {exc}", key="cosmology") from None
 
 
 def _set_threads(threads: int, where: str) -> None:

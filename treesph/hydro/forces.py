@@ -14,6 +14,10 @@ velocity; GADGET-2 eq. 14): for approaching pairs (w_ij = v_ij . r_ij / |r_ij| <
     v_sig = c_i + c_j - 3 w_ij,  rho_ij = (rho_i + rho_j) / 2,  alpha_ij = (alpha_i + alpha_j)/2,
 
 with F the Balsara (1995) switch |div v| / (|div v| + |curl v| + 1e-4 c / h) (or 1 when off).
+The disc form (Lodato & Price 2010, sec. 3; Phantom's disc viscosity) applies the same Pi_ij
+to receding pairs too (w_ij in place of min(w_ij, 0); the -3 w_ij of v_sig only for
+approaching ones), with F = 1, so that the viscosity acts on shear as a Shakura-Sunyaev
+alpha; see :func:`treesph.hydro.module.alpha_ss`.
 Artificial conductivity (Price 2008, eq. 28; optional, alpha_u > 0):
 
     du_i/dt += sum_j m_j alpha_u v_sig,u (u_i - u_j) / rho_ij dWbar_ij/dr,
@@ -45,14 +49,17 @@ __all__ = ["force_kernel"]
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def force_kernel(kind, gamma, gstart, gend, gc, ghw, active, child, nxt, start, count, bmin,
                  bmax, hmax, x, y, z, m, vx, vy, vz, h, rho, omega, P, cs, balsara, alpha,
-                 u, alpha_u, L0, L1, L2, scratch, iscratch, ax, ay, az, dA, vsig, vsig_cd,
-                 status):
+                 u, alpha_u, all_pairs, hubble_w, L0, L1, L2, scratch, iscratch, ax, ay, az,
+                 dA, vsig, vsig_cd, status):
     """Hydro acceleration (ax, ay, az), entropy rate dA and max signal velocity of every
     active tree-ordered particle. ``status`` is set to 5 for targets whose group overflowed
     the candidate buffers (call again with larger scratch), 0 otherwise. ``scratch`` is
     (18, threads, cap) float64, ``iscratch`` (2, threads, cap) int64. ``u``: internal
-    energies, used by the conductivity when ``alpha_u`` > 0. ``vsig_cd``: Cullen & Dehnen's
-    (2010, eq. 14) signal speed max_j (c_i + c_j)/2 - min(w_ij, 0) for their switch.
+    energies, used by the conductivity when ``alpha_u`` > 0. ``all_pairs``: apply the
+    viscosity to receding pairs too (the disc form). ``hubble_w``: w_ij += hubble_w r_ij,
+    the Hubble flow of comoving runs (GADGET-2's hubble_a2 r^2 in v_ij . r_ij). ``vsig_cd``:
+    Cullen & Dehnen's (2010, eq. 14) signal speed max_j (c_i + c_j)/2 - min(w_ij, 0), for
+    their switch.
 
     The candidates' properties are copied into contiguous per-thread rows once per group, so
     the per-target loops read no scattered memory.
@@ -164,12 +171,14 @@ def force_kernel(kind, gamma, gstart, gend, gc, ghw, active, child, nxt, start, 
                 ux = vxi - cvx[jj]
                 uy = vyi - cvy[jj]
                 uz = vzi - cvz[jj]
-                w = (ux * dx + uy * dy + uz * dz) * rinv
+                w = (ux * dx + uy * dy + uz * dz) * rinv + hubble_w * r
                 csum = ci_ + ccs[jj]
                 wn = min(w, 0.0)
                 vs = csum - 3.0 * wn
-                # Pi_ij = 0 for receding pairs (wn = 0)
-                visc = -0.25 * (al + cal[jj]) * vs * wn / (0.5 * (rhoi + crho[jj])) \
+                # Pi_ij = 0 for receding pairs (wn = 0), except in the disc form, where the
+                # viscosity acts on every pair so that it is a shear viscosity
+                wv = w if all_pairs else wn
+                visc = -0.25 * (al + cal[jj]) * vs * wv / (0.5 * (rhoi + crho[jj])) \
                     * 0.5 * (bi + cbal[jj])
                 vmax = max(vmax, vs)
                 vcd = max(vcd, 0.5 * csum - wn)

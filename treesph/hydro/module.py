@@ -33,13 +33,24 @@ from ..tree.neighbours import distances2, gather_candidates, group_reach, images
 from .eos import EOS
 from .sph import GasTree, _run_density, hydro_forces, scratch
 
-__all__ = ["SPH"]
+__all__ = ["SPH", "alpha_ss"]
 
 log = logging.getLogger("treesph")
 
 _NO_LIMIT = np.iinfo(np.int64).max // 4
-_SWITCH = {"balsara": " + Balsara", "none": "",
+_SWITCH = {"balsara": " + Balsara", "none": "", "disc": " (disc form: every pair, no switch)",
            "cullen_dehnen": " (max; Cullen & Dehnen switch)"}
+
+
+def alpha_ss(alpha_av, h, H):
+    """The Shakura-Sunyaev alpha that the disc-form viscosity (``switch="disc"``) gives, for the
+    M4 kernel: alpha_SS = alpha_AV <h_M> / (10 H) (Lodato & Price 2010, eq. 29-30; Price et al.
+    2018, eq. 124) with h_M Monaghan's smoothing length, half our support h: so
+    alpha_SS = alpha_AV h / (20 H), h the support radius, H the disc scale height. Our
+    Pi_ij = -(alpha/2) (c_i + c_j) w_ij / rho_ij equals Phantom's q_a / rho_a^2 + q_b / rho_b^2
+    with v_sig = alpha c_s (beta's term is zero for the shear). Arrays broadcast.
+    """
+    return np.asarray(alpha_av) * np.asarray(h) / (20.0 * np.asarray(H))
 
 
 @njit(cache=True, parallel=True)
@@ -120,7 +131,9 @@ class SPH(ForceModule):
         switch, the largest alpha.
     switch : "balsara" (Balsara 1995: alpha scaled by |div v| / (|div v| + |curl v|)),
         "cullen_dehnen" (Cullen & Dehnen 2010: per-particle alpha between alpha_min and alpha
-        that rises where the flow starts to converge and decays behind shocks), or "none".
+        that rises where the flow starts to converge and decays behind shocks), "disc" (the
+        viscosity on receding pairs too and no switch: a shear viscosity that acts as a
+        Shakura-Sunyaev alpha, :func:`alpha_ss`; Lodato & Price 2010), or "none".
     alpha_min : floor of the Cullen & Dehnen alpha.
     alpha_u : artificial conductivity (Price 2008), 0 = off.
     box : periodic box lengths (None, a number, or three; 0 = open axis).
@@ -150,9 +163,9 @@ class SPH(ForceModule):
             raise ValueError(f"hydro.alpha_visc must be finite and >= 0, got {alpha!r}")
         self.courant = float(courant)
         self.alpha = float(alpha)
-        if switch not in ("balsara", "cullen_dehnen", "none"):
-            raise ValueError(f"hydro.viscosity_switch must be 'balsara', 'cullen_dehnen' or "
-                             f"'none', got {switch!r}")
+        if switch not in ("balsara", "cullen_dehnen", "disc", "none"):
+            raise ValueError(f"hydro.viscosity_switch must be 'balsara', 'cullen_dehnen', "
+                             f"'disc' or 'none', got {switch!r}")
         self.switch = switch
         if not (math.isfinite(alpha_min) and 0 <= alpha_min <= alpha):
             raise ValueError(f"hydro.alpha_min must be in [0, alpha_visc = {alpha:g}], got "
@@ -196,7 +209,12 @@ class SPH(ForceModule):
         self._omega = res.omega.copy()
         self._divv = res.divv.copy()
         self._curl = res.curl.copy()
+        a0 = 1.0
         self._t_last = np.zeros(ng)
+        if self.comoving is not None:
+            self._check_comoving()
+            a0 = self.comoving.a_begin
+            self._t_last[:] = math.log(a0)
         self._vsig = np.zeros(ng)
         self._vsig_cd = np.zeros(ng)
         # per-particle viscosity alpha (Cullen & Dehnen: starts at alpha_min and rises at once
@@ -212,13 +230,25 @@ class SPH(ForceModule):
                                  f"{p.u[i]!r}; it must be finite and >= 0")
         self.entropy = np.zeros(p.n)
         if self.eos.evolves_entropy:
-            self.entropy[self.gas] = self.eos.entropy_from_u(u, self._rho)
+            # comoving: u is physical, rho comoving (rho_phys = rho / a^3)
+            self.entropy[self.gas] = self.eos.entropy_from_u(u, self._rho / a0 ** 3)
         self._gas_index = np.full(p.n, -1, np.int64)
         self._gas_index[self.gas] = np.arange(ng)
         self._tree: GasTree | None = None
         self._tlast_eval = None
         self._particles = p
-        self.synchronise(State(p, p.vel, 0.0))
+        self.synchronise(State(p, p.vel, math.log(a0), a=a0))
+
+    def _check_comoving(self):
+        """What the comoving form supports (docs/cosmology.md)."""
+        for bad, what in ((not self.eos.evolves_entropy, f"hydro.eos = {self.eos.kind!r} "
+                           "(only the adiabatic EOS)"),
+                          (self.switch == "cullen_dehnen", "hydro.viscosity_switch = "
+                           "'cullen_dehnen'"),
+                          (self.alpha_u > 0, "hydro.conductivity > 0")):
+            if bad:
+                raise ValueError(f"hydro: {what} is not available in comoving runs "
+                                 "(cosmology.enabled = true)")
 
     def _wrap(self, pos):
         for a in range(3):
@@ -270,8 +300,12 @@ class SPH(ForceModule):
         ng = gas.shape[0]
         act = np.zeros(ng, np.bool_)
         act[ga] = True
-        # predicted rho and h of the inactive gas (GADGET-2 drift)
-        dt = t - self._t_last
+        # predicted rho and h of the inactive gas (GADGET-2 drift); comoving: div v is that of
+        # the canonical momentum, so the time is the drift factor int dt / a^2
+        if state.comoving:
+            dt = self.comoving.drift(self._t_last, np.full(ng, t))
+        else:
+            dt = t - self._t_last
         h_pred = self._h * np.exp(self._divv * dt / 3.0)
         rho_pred = self._rho * np.exp(-self._divv * dt)
         pos = p.pos[gas]
@@ -287,7 +321,10 @@ class SPH(ForceModule):
                      out, grow=1.1)  # the predicted h is a close guess
         rho_t, drho_t, omega_t, divv_t, curl_t, nngb_t, status_t = out
         h_new = gt.caller_order(gt.h)
-        sel = lambda a: gt.caller_order(a)[ga]
+
+        def sel(a):
+            return gt.caller_order(a)[ga]
+
         self._count(gt.caller_order(status_t)[ga])
         divv_new = sel(divv_t)
         dt_d = t - self._t_last[ga]
@@ -316,10 +353,25 @@ class SPH(ForceModule):
         if self.alpha_u > 0:
             u_gas = (self.eos.u_from_entropy(A_gas, rho_pred) if A_gas is not None
                      else self.eos.u_isothermal(pos))
+        vel_f, hub_w = vel, 0.0
+        gm = self.eos.gamma
+        if state.comoving:
+            # the viscosity in comoving variables (GADGET-2 hydra.c): velocities and the
+            # Hubble flow a^2 H r scaled by a^((3 gamma - 5) / 2), so that with the comoving
+            # sound speeds sqrt(gamma P / rho) the kernel's Pi is the comoving one
+            fac_mu = state.a ** (0.5 * (3.0 * gm - 5.0))
+            vel_f = vel * fac_mu
+            hub_w = fac_mu * state.a * state.a * state.hubble
         acc_g, dA_g, vsig, vcd = hydro_forces(
-            gt, vel, mass, h_pred, rho_pred, self._omega, P, cs, gamma=self.eos.gamma,
+            gt, vel_f, mass, h_pred, rho_pred, self._omega, P, cs, gamma=gm,
             balsara=bal, alpha=self._alpha, active=act, kernel=self.kernel, u=u_gas,
-            alpha_u=self.alpha_u, return_vsig_cd=True)
+            alpha_u=self.alpha_u, return_vsig_cd=True, all_pairs=self.switch == "disc",
+            hubble_w=hub_w)
+        if state.comoving:
+            # dp/dt = a^(-3 (gamma - 1)) (comoving SPH acceleration) = (1/a) a^(4 - 3 gamma)
+            # (...): the integrator's kick is int dt / a; dA/dt in physical time
+            acc_g *= state.a ** (4.0 - 3.0 * gm)
+            dA_g *= state.a ** (0.5 * (1.0 - 3.0 * gm))
         self._vsig[ga] = vsig[ga]
         self._vsig_cd[ga] = vcd[ga]
         acc = np.zeros((active.shape[0], 3))
@@ -365,6 +417,10 @@ class SPH(ForceModule):
         dt = np.full(active.shape[0], np.inf)
         g = gi >= 0
         dt[g] = 2.0 * self.courant * self._h[gi[g]] / self._vsig[gi[g]]
+        if state.comoving:
+            # physical dt = 2 C a h / (a^(3 (1 - gamma) / 2) v_sig) (GADGET-2 timestep.c), in
+            # ln a: times H
+            dt *= state.hubble * state.a ** (0.5 * (3.0 * self.eos.gamma - 1.0))
         return dt
 
     def limit_steps(self, idx, want, steps):
@@ -417,7 +473,8 @@ class SPH(ForceModule):
         p.rho[gas] = self._rho
         p.h[gas] = self._h
         if self.eos.evolves_entropy:
-            u = self.eos.u_from_entropy(self.entropy[gas], self._rho)
+            # physical u: rho_phys = rho / a^3 (a = 1 outside comoving runs)
+            u = self.eos.u_from_entropy(self.entropy[gas], self._rho / state.a ** 3)
         else:
             u = self.eos.u_isothermal(p.pos[gas])
         p.u[gas] = u
