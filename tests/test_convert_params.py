@@ -121,7 +121,7 @@ def test_synthetic_param_same_config_and_same_run(tmp_path, capsys):
 
 @pytest.mark.parametrize("text,fragment", [
     ("ErrTolThetaa 0.5\n", "ErrTolThetaa"),
-    ("ComovingIntegrationOn 1\n", "ComovingIntegrationOn"),
+    ("PeriodicBoundariesOn 1\n", "BoxSize"),
     ("TimeMax 1.0\nTimeMax 2.0\n", "given twice"),
 ])
 def test_bad_param_files_exit_2_with_one_line_and_no_toml(tmp_path, capsys, text, fragment):

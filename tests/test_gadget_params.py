@@ -314,11 +314,26 @@ def test_unknown_key_names_it_and_suggests():
     assert "unknown" in str(e)
 
 
+def test_comoving_periodic_param_maps_to_cosmology_and_box():
+    text = galaxy(ComovingIntegrationOn=1, PeriodicBoundariesOn=1, BoxSize=50000.0,
+                  Omega0=0.3, OmegaLambda=0.7, OmegaBaryon=0.04, HubbleParam=0.7,
+                  TimeBegin=0.02, TimeMax=1.0, TimeOfFirstSnapshot=0.1, TimeBetSnapshot=2.0)
+    gp = parse_gadget_params(text, source="box.param")
+    d = gp.to_treesph_dict()
+    assert d["cosmology"] == {"enabled": True, "omega0": 0.3, "omega_lambda": 0.7,
+                              "omega_baryon": 0.04, "hubble_param": 0.7}
+    assert d["gravity"]["box"] == 50000.0
+    assert d["hydro"]["box"] == [50000.0] * 3  # the galaxy file has SPH keys
+    # GADGET-2's comoving outputs: a_k = first * factor^k, and a last one at TimeMax
+    assert d["output"]["times"] == pytest.approx([0.1, 0.2, 0.4, 0.8, 1.0], rel=1e-15)
+    ignored = dict(gp.ignored)
+    assert "comoving" in ignored["SofteningGasMaxPhys"]
+    err(galaxy(PeriodicBoundariesOn=1, BoxSize=0), "BoxSize", key="BoxSize")
+    err(galaxy(ComovingIntegrationOn=1, TimeBegin=0.1, TimeMax=1.0, TimeBetSnapshot=0.5),
+        "TimeBetSnapshot", "> 1", key="TimeBetSnapshot")
+
+
 def test_physics_treesph_cannot_honour_is_an_error():
-    err(galaxy(ComovingIntegrationOn=1), "ComovingIntegrationOn", "comoving",
-        key="ComovingIntegrationOn")
-    err(galaxy(PeriodicBoundariesOn=1), "PeriodicBoundariesOn", "periodic",
-        key="PeriodicBoundariesOn")
     err(galaxy(TypeOfTimestepCriterion=1), "TypeOfTimestepCriterion",
         key="TypeOfTimestepCriterion")
     err(galaxy(TypeOfOpeningCriterion=2), "TypeOfOpeningCriterion", "geometric",

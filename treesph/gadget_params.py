@@ -29,9 +29,14 @@ Every key with a treesph meaning is mapped into a config dict of the schema in
 - CourantFac, DesNumNgb, MaxNumNgbDeviation, ArtBulkViscConst, InitGasTemp, MinGasTemp,
   MinGasHsmlFractional -> :attr:`GadgetParams.hydro` (GADGET's meanings kept, see there).
 
+- ComovingIntegrationOn 1 -> [cosmology] enabled with Omega0, OmegaLambda, OmegaBaryon,
+  HubbleParam (TimeBegin/TimeMax are then scale factors, MaxSizeTimestep a step in ln a, and
+  TimeBetSnapshot the factor between snapshot scale factors, as in GADGET-2);
+  Softening*MaxPhys are ignored with a note (treesph's softening stays comoving);
+- PeriodicBoundariesOn 1, BoxSize -> gravity.box (TreePM) and, with SPH, hydro.box.
+
 Keys that only tune GADGET's memory, MPI, restart or file bookkeeping are recorded in
-``.ignored`` (and logged); ComovingIntegrationOn 1 and PeriodicBoundariesOn 1 change the
-physics in ways treesph cannot honour yet and are errors, as is any unknown key.
+``.ignored`` (and logged); an unknown key is an error.
 """
 
 from __future__ import annotations
@@ -384,21 +389,34 @@ def _map(values, lines, where, source, base_dir) -> GadgetParams:
     m = _Mapper(values, lines, where, base_dir)
     cfg: dict[str, dict] = {}
 
-    # -- physics treesph cannot honour yet ------------------------------------------------------
-    if m.choice("ComovingIntegrationOn", {0: "off", 1: "on"}, 0) == 1:
-        raise m.error("ComovingIntegrationOn", "comoving integration is not supported by "
-                      "treesph yet (only Newtonian runs, ComovingIntegrationOn 0)",
-                      "ComovingIntegrationOn 0")
-    if m.choice("PeriodicBoundariesOn", {0: "off", 1: "on"}, 0) == 1:
-        raise m.error("PeriodicBoundariesOn", "periodic boundaries are not supported by "
-                      "treesph yet (only isolated runs, PeriodicBoundariesOn 0)",
-                      "PeriodicBoundariesOn 0")
+    # -- comoving integration, periodic boundaries ----------------------------------------------
+    comoving = m.choice("ComovingIntegrationOn", {0: "off", 1: "on"}, 0) == 1
+    periodic = m.choice("PeriodicBoundariesOn", {0: "off", 1: "on"}, 0) == 1
     m.choice("TypeOfTimestepCriterion", {0: "dt = sqrt(2 eta eps / |a|)"}, 0)
-    for key in _COMOVING_ONLY:
-        m.ignore(key, "used only in comoving integration (ComovingIntegrationOn 1); kept "
-                 "in .cosmology for snapshot headers" if not key.endswith("MaxPhys")
-                 else "used only in comoving integration (ComovingIntegrationOn 1)")
-    m.ignore("BoxSize", "used only with periodic boundaries (PeriodicBoundariesOn 1)")
+    if comoving:
+        cos: dict[str, Any] = {"enabled": True}
+        for key, name in (("Omega0", "omega0"), ("OmegaLambda", "omega_lambda"),
+                          ("OmegaBaryon", "omega_baryon"), ("HubbleParam", "hubble_param")):
+            val = m.get(key)
+            if val is not None:
+                cos[name] = val
+        cfg["cosmology"] = cos
+        for key in _COMOVING_ONLY:
+            if key.endswith("MaxPhys"):
+                m.ignore(key, "treesph keeps softenings comoving (GADGET-2 uses "
+                         "min(eps, eps_MaxPhys / a)): the two agree while a eps <= eps_MaxPhys")
+    else:
+        for key in _COMOVING_ONLY:
+            m.ignore(key, "used only in comoving integration (ComovingIntegrationOn 1); kept "
+                     "in .cosmology for snapshot headers" if not key.endswith("MaxPhys")
+                     else "used only in comoving integration (ComovingIntegrationOn 1)")
+    box = None
+    if periodic:
+        box = m.get("BoxSize")
+        if box is None or not box > 0:
+            raise m.error("BoxSize", "PeriodicBoundariesOn 1 needs BoxSize > 0", "> 0")
+    else:
+        m.ignore("BoxSize", "used only with periodic boundaries (PeriodicBoundariesOn 1)")
     for key, why in _BOOKKEEPING.items():
         m.ignore(key, why)
 
@@ -444,6 +462,8 @@ def _map(values, lines, where, source, base_dir) -> GadgetParams:
         grav["softening"] = _pick_softening(m, soft, types_present)
         if len({soft[t] for t in (types_present or range(6))}) > 1:
             grav["softening_by_type"] = list(soft)
+    if box is not None:
+        grav["box"] = box
     cfg["gravity"] = grav
 
     # -- time stepping ------------------------------------------------------------------------
@@ -473,10 +493,12 @@ def _map(values, lines, where, source, base_dir) -> GadgetParams:
     base = m.get("SnapshotFileBase")
     if base is not None:
         out["snapshot_base"] = base
-    out.update(_output_times(m, ts))
+    out.update(_output_times(m, ts, comoving))
     cfg["output"] = out
 
     hydro = _map_hydro(m, cfg["units"], units_cgs)
+    if hydro and box is not None:
+        hydro["box"] = [box, box, box]
 
     unused = [k for k in values if k not in m.used and k not in {i for i, _ in m.ignored}]
     if unused:  # a key in GADGET2_KEYS that the mapping forgot: a bug here, not the user's
@@ -575,9 +597,11 @@ def _pick_softening(m: _Mapper, soft: tuple, types_present) -> float:
     return chosen
 
 
-def _output_times(m: _Mapper, ts: dict) -> dict:
+def _output_times(m: _Mapper, ts: dict, comoving: bool = False) -> dict:
     """The snapshot times GADGET-2 writes: the list (OutputListOn 1) or TimeOfFirstSnapshot +
-    k TimeBetSnapshot from TimeBegin on, then a last one at TimeMax."""
+    k TimeBetSnapshot from TimeBegin on, then a last one at TimeMax. In comoving runs the
+    interval is a factor: a_k = TimeOfFirstSnapshot * TimeBetSnapshot^k (GADGET-2's
+    find_next_outputtime)."""
     on = m.choice("OutputListOn", {0: "off", 1: "on"}, 0)
     t0, t1 = ts.get("t_begin", 0.0), ts.get("t_end")
     if on == 1:
@@ -594,6 +618,25 @@ def _output_times(m: _Mapper, ts: dict) -> dict:
         first = m.get("TimeOfFirstSnapshot", t0)
         if dt is None or t1 is None:
             return {}
+        if comoving:
+            if not dt > 1:
+                raise m.error("TimeBetSnapshot", "in comoving runs the factor between "
+                              "snapshot scale factors must be > 1", "> 1")
+            if not first > 0:
+                raise m.error("TimeOfFirstSnapshot", "must be a scale factor > 0", "> 0")
+            times = []
+            k = 0
+            while first * dt ** k <= t1 * (1 + _SAME_TIME_RTOL) and len(times) <= _MAX_OUTPUTS:
+                a_k = first * dt ** k
+                if a_k >= t0 * (1 - _SAME_TIME_RTOL):
+                    times.append(min(max(a_k, t0), t1))
+                k += 1
+            if len(times) > _MAX_OUTPUTS:
+                raise m.error("TimeBetSnapshot", f"gives more than {_MAX_OUTPUTS} snapshots "
+                              "up to TimeMax", f"at most {_MAX_OUTPUTS} snapshots")
+            if not times or abs(times[-1] - t1) > _SAME_TIME_RTOL * max(abs(t1), 1.0):
+                times.append(t1)
+            return {"times": times}
         if not dt > 0:
             raise m.error("TimeBetSnapshot", "must be > 0", "> 0")
         k0 = max(0, math.ceil((t0 - first) / dt - _COUNT_SLACK))  # GADGET skips t < TimeBegin
