@@ -14,6 +14,7 @@ nav:
       - External potentials: external.md
       - Exact solutions: exact_solutions.md
       - Hydro initial conditions: hydro_ics.md
+      - Cosmology: cosmology.md
   - Data:
       - Snapshots: snapshots.md
       - GADGET interoperability: gadget_interop.md

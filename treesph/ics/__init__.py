@@ -31,27 +31,30 @@ class _ICSpec:
     dimensions: Mapping[str, str | None]  # parameter -> dimension for units.to_code (None: as is)
     seeded: bool  # takes a ``seed`` keyword
     uses_G: bool  # takes a ``G`` keyword (filled from units.G when not given)
+    uses_units: bool = False  # takes a ``units`` keyword (the run's UnitSystem)
 
 
 _REGISTRY: dict[str, _ICSpec] = {}
 
 
 def register_ics(name: str, fn: Callable[..., Particles], dimensions: Mapping[str, str | None],
-                 *, seeded: bool = True, uses_G: bool = False) -> None:
+                 *, seeded: bool = True, uses_G: bool = False,
+                 uses_units: bool = False) -> None:
     """Make ``fn`` available to :func:`make_ics` as ``name``.
 
     ``dimensions`` maps every parameter ``fn`` accepts through ``params`` to the dimension name
     understood by ``UnitSystem.to_code`` ("length", "mass", "velocity", ...) or None for values
     passed as they are (counts, eccentricities, strings). ``seed`` and ``G`` are handled by
-    make_ics and must not appear in ``dimensions``.
+    make_ics and must not appear in ``dimensions``. ``uses_units``: ``fn`` takes the run's
+    UnitSystem as ``units=`` (not passed in a dimensionless run).
     """
     if not callable(fn):
         raise ValueError(f"register_ics({name!r}): fn must be callable, got {fn!r}")
-    for reserved in ("seed", "G"):
+    for reserved in ("seed", "G", "units"):
         if reserved in dimensions:
             raise ValueError(f"register_ics({name!r}): {reserved!r} is handled by make_ics; "
                              "do not list it in dimensions")
-    _REGISTRY[name] = _ICSpec(fn, dict(dimensions), seeded, uses_G)
+    _REGISTRY[name] = _ICSpec(fn, dict(dimensions), seeded, uses_G, uses_units)
 
 
 def ics_types() -> list[str]:
@@ -109,6 +112,8 @@ def make_ics(type: str, params: Mapping[str, Any] | None = None, units=None,
             kwargs[key] = units.to_code(value, dim)
     if spec.uses_G and "G" not in kwargs and units is not None:
         kwargs["G"] = float(units.G)
+    if spec.uses_units and units is not None and not getattr(units, "is_dimensionless", False):
+        kwargs["units"] = units
     if spec.seeded:
         kwargs["seed"] = 0 if seed is None else seed
     return spec.fn(**kwargs)
@@ -141,3 +146,5 @@ register_ics("evrard", evrard,
              {"n": None, "M": "mass", "R": "length", "u0": "specific_energy",
               "softening": "length", "method": None, "kernel": None, "n_ngb": None},
              uses_G=True)
+from . import disc as _disc  # noqa: E402,F401  (registers the "disc" and "ring" ICs)
+from . import cosmo as _cosmo  # noqa: E402,F401  (registers "cosmo_box", "zeldovich_pancake")
