@@ -6,14 +6,12 @@ import numpy as np
 import pytest
 
 from treesph.comoving import Clock
+from treesph.cosmology import Cosmology
 from treesph.integrator import BlockLeapfrog
 from treesph.particles import Particles
 
 H0 = 0.1  # GADGET's internal units (1 kpc/h, 1e10 Msun/h, 1 km/s)
-
-
-def eds(a):
-    return H0 * np.asarray(a, dtype=np.float64) ** -1.5
+eds = Cosmology(omega0=1.0, omega_lambda=0.0, hubble_param=1.0, hubble0=H0)
 
 
 def test_clock_matches_einstein_de_sitter_integrals():
@@ -43,8 +41,8 @@ def test_clock_refuses_times_outside_its_table():
         Clock(eds, 0.0, 1.0)
     with pytest.raises(ValueError, match="must exceed"):
         Clock(eds, 1.0, 0.5)
-    with pytest.raises(ValueError, match="H\\(a\\)"):
-        Clock(lambda a: -np.ones_like(a), 0.1, 1.0)
+    with pytest.raises(ValueError, match="Cosmology"):
+        Clock(lambda a: a, 0.1, 1.0)
 
 
 def _growing_mode_run(dlna, a_begin=0.02, a_end=1.0, mode="block"):

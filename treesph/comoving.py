@@ -11,26 +11,28 @@ leapfrog's lengths are then GADGET-2's drift and kick factors,
 with g = -grad_x phi the comoving acceleration (phi from G m / |x_comoving|, mean density
 removed) and dA/dt the entropy rate in physical time. The hydrodynamic acceleration enters
 dp/dt with a^(-3 (gamma - 1)) instead of 1/a; the SPH module multiplies it by a^(4 - 3 gamma)
-at the evaluation time so that one kick length serves both (a second-order-consistent
-approximation of GADGET-2's separate hydro-kick integral; the two agree to O(dT^2) per step).
+at the evaluation time so that one kick length serves both (GADGET-2 integrates that factor
+over the half step with its hydro-kick table instead; the two agree to O(dT^2) per step,
+the order of the leapfrog itself).
 
-The integrals are tabulated once, at set-up, as cumulative sums on a uniform grid in ln a
-(Gauss-Legendre on each cell, so each node is exact to round-off) and read back by cubic
-Hermite interpolation with the integrand as the derivative (error O(dT^4) per cell: below
-1e-12 relative with the default 2048 cells over a factor 100 in a). Nothing calls astropy or
-quad inside the run.
+The integrals come from :class:`treesph.cosmology.FactorTable` (cumulative Gauss-Legendre
+cell integrals in ln a, quintic Hermite in between; 1e-12 relative), built once at set-up;
+nothing calls astropy or quad inside the run.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable
 
 import numpy as np
 
+from .cosmology import Cosmology, FactorTable, _table_integrals
+
 __all__ = ["Clock"]
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+#: the table spans the run's ln a range with this fraction of it as margin on each side, for
+#: the half-tick snapping of output times
+_PAD = 0.02
 
 
 class Clock:
@@ -38,74 +40,50 @@ class Clock:
 
     Parameters
     ----------
-    hubble : H(a) in code units (inverse code time), vectorised over a numpy array, e.g.
-        :meth:`treesph.cosmology.Cosmology.hubble`.
-    a_begin, a_end : the run's scale-factor range (the table spans it with a 2 % margin
-        in ln a on each side, for the half-tick snapping of output times).
-    n : cells of the table.
+    cosmo : the run's :class:`treesph.cosmology.Cosmology`.
+    a_begin, a_end : the run's scale-factor range.
+    n : cells of the table (default 4096 over the padded range).
     """
 
-    def __init__(self, hubble: Callable, a_begin: float, a_end: float, n: int = 2048):
+    def __init__(self, cosmo: Cosmology, a_begin: float, a_end: float, n: int = 4096):
+        if not isinstance(cosmo, Cosmology):
+            raise ValueError(f"Clock: cosmo must be a treesph.cosmology.Cosmology, got "
+                             f"{cosmo!r}")
         for name, v in (("a_begin", a_begin), ("a_end", a_end)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                    not (math.isfinite(v) and v > 0):
                 raise ValueError(f"cosmology: {name} must be a finite scale factor > 0, "
                                  f"got {v!r}")
         if not a_end > a_begin:
             raise ValueError(f"cosmology: the final scale factor {a_end!r} must exceed the "
                              f"initial one {a_begin!r}")
-        if int(n) < 16:
-            raise ValueError(f"Clock: n must be >= 16, got {n!r}")
+        self.cosmo = cosmo
         self.a_begin = float(a_begin)
         self.a_end = float(a_end)
         lo, hi = math.log(a_begin), math.log(a_end)
-        pad = 0.02 * (hi - lo) + 1e-12
-        self.T0 = lo - pad
-        self.T1 = hi + pad
-        self.n = int(n)
-        self.dT = (self.T1 - self.T0) / self.n
-        self._hubble = hubble
-        nodes = self.T0 + self.dT * np.arange(self.n + 1)
-        H = np.asarray(hubble(np.exp(nodes)), dtype=np.float64)
-        if H.shape != nodes.shape or not np.all(np.isfinite(H) & (H > 0)):
-            raise ValueError("cosmology: H(a) must be finite and > 0 over the run's range of a "
-                             f"({a_begin:g} .. {a_end:g})")
-        # Gauss-Legendre points of every cell
-        xm = nodes[:-1, None] + 0.5 * self.dT * (1.0 + _GL_X[None, :])
-        a_q = np.exp(xm)
-        H_q = np.asarray(hubble(a_q), dtype=np.float64)
-        self._tables = {}
-        for name, pw in (("drift", 2.0), ("kick", 1.0), ("field", 0.0)):
-            f_q = 1.0 / (H_q * a_q ** pw)
-            cell = 0.5 * self.dT * (f_q * _GL_W[None, :]).sum(axis=1)
-            cum = np.concatenate([[0.0], np.cumsum(cell)])
-            f_n = 1.0 / (H * np.exp(nodes) ** pw)
-            self._tables[name] = (cum, f_n, pw)
+        pad = _PAD * (hi - lo) + 1e-12
+        self.table = FactorTable(cosmo, math.exp(lo - pad), math.exp(hi + pad), n=n)
+        self.T0 = self.table.loga_begin
+        self.T1 = self.table.loga_end
+        self._args = {k: self.table.kernel_args(k) for k in ("drift", "gravkick", "time")}
 
-    def _cum(self, name, T):
-        cum, f, _ = self._tables[name]
-        T = np.asarray(T, dtype=np.float64)
-        x = (T - self.T0) / self.dT
-        if np.any((x < 0) | (x > self.n)) or not np.all(np.isfinite(x)):
-            bad = np.asarray(T).ravel()[np.argmax(((x < 0) | (x > self.n) | ~np.isfinite(x))
-                                                  .ravel())]
-            raise ValueError(f"Clock: ln a = {bad!r} lies outside the table "
-                             f"[{self.T0:.6g}, {self.T1:.6g}] (a = {math.exp(self.T0):.6g} .. "
-                             f"{math.exp(self.T1):.6g})")
-        k = np.minimum(np.floor(x).astype(np.int64), self.n - 1)
-        s = x - k
-        h = self.dT
-        # cubic Hermite on [T_k, T_k+1]: values cum, derivatives f
-        s2 = s * s
-        s3 = s2 * s
-        h00 = 2 * s3 - 3 * s2 + 1
-        h10 = s3 - 2 * s2 + s
-        h01 = -2 * s3 + 3 * s2
-        h11 = s3 - s2
-        return h00 * cum[k] + h10 * h * f[k] + h01 * cum[k + 1] + h11 * h * f[k + 1]
-
-    def _between(self, name, T0, T1):
-        out = self._cum(name, T1) - self._cum(name, T0)
-        return float(out) if np.ndim(out) == 0 else out
+    def _between(self, kind, T0, T1):
+        b0, b1 = np.broadcast_arrays(np.asarray(T0, dtype=np.float64),
+                                     np.asarray(T1, dtype=np.float64))
+        l0 = np.ascontiguousarray(b0).ravel()
+        l1 = np.ascontiguousarray(b1).ravel()
+        for arr in (l0, l1):
+            bad = ~np.isfinite(arr) | (arr < self.T0) | (arr > self.T1)
+            if bad.any():
+                v = float(arr[np.argmax(bad)])
+                raise ValueError(f"Clock: ln a = {v!r} lies outside the table "
+                                 f"[{self.T0:.6g}, {self.T1:.6g}] (a = {math.exp(self.T0):.6g}"
+                                 f" .. {math.exp(self.T1):.6g})")
+        cum, lb, dl = self._args[kind]
+        out = np.empty(l0.size)
+        _table_integrals(cum, lb, dl, l0, l1, out)
+        out = out.reshape(b0.shape)
+        return float(out) if out.ndim == 0 else out
 
     def drift(self, T0, T1):
         """int dt / a^2 from ln a = T0 to T1 (scalars or arrays)."""
@@ -113,16 +91,12 @@ class Clock:
 
     def kick(self, T0, T1):
         """int dt / a from ln a = T0 to T1."""
-        return self._between("kick", T0, T1)
+        return self._between("gravkick", T0, T1)
 
     def field_kick(self, T0, T1):
         """int dt (cosmic time) from ln a = T0 to T1."""
-        return self._between("field", T0, T1)
-
-    def a(self, T) -> float:
-        """Scale factor at T = ln a."""
-        return math.exp(T)
+        return self._between("time", T0, T1)
 
     def hubble(self, T) -> float:
         """H at T = ln a (code units)."""
-        return float(self._hubble(np.asarray([math.exp(T)]))[0])
+        return float(self.cosmo.hubble(math.exp(T)))

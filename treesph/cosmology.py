@@ -527,12 +527,13 @@ class FactorTable:
         self.drift_table = cumulative(2.0)
         self.gravkick_table = cumulative(1.0)
         self.hydrokick_table = cumulative(3.0 * (gamma - 1.0))
+        self.time_table = cumulative(0.0)  # int dt, for fields kicked in cosmic time
 
     def kernel_args(self, kind: str):
-        """(cum, loga_begin, dloga) for :func:`table_integral`; kind is "drift", "gravkick"
-        or "hydrokick"."""
+        """(cum, loga_begin, dloga) for :func:`table_integral`; kind is "drift", "gravkick",
+        "hydrokick" or "time" (int dt, cosmic time)."""
         tables = {"drift": self.drift_table, "gravkick": self.gravkick_table,
-                  "hydrokick": self.hydrokick_table}
+                  "hydrokick": self.hydrokick_table, "time": self.time_table}
         if kind not in tables:
             raise ValueError(f"FactorTable.kernel_args kind: expected one of "
                              f"{', '.join(tables)}, got {kind!r}")

@@ -447,7 +447,7 @@ class Simulation:
             if not self.t_begin > 0:
                 raise ValueError(f"Simulation: a comoving run's t_begin is the initial scale "
                                  f"factor and must be > 0, got {t_begin!r}")
-            self.clock = Clock(cosmology.hubble, self.t_begin, self.t_end)
+            self.clock = Clock(cosmology, self.t_begin, self.t_end)
             for m in self.modules:
                 m.comoving = self.clock
         if not isinstance(snapshot_base, str) or not snapshot_base or "/" in snapshot_base:
@@ -680,6 +680,8 @@ class Simulation:
             epot += float(contrib.get("potential", 0.0))
             etherm += float(contrib.get("thermal", 0.0))
         etot = ekin + etherm + epot
+        if self.clock is not None:
+            etot += self._layzer_irvine(integ.time, ekin, etherm, epot)
         mom = p.momentum()
         ang = p.angular_momentum()
         bmin, bmax, nb = bin_summary(integ.bin_histogram())
@@ -693,6 +695,26 @@ class Simulation:
             "bin_min": bmin, "bin_max": bmax, "n_bins": nb,
             "wall_s": _time.perf_counter() - t_wall0, "force_evals": integ.n_force_evals,
         }
+
+    def _layzer_irvine(self, T: float, ekin: float, etherm: float, epot: float) -> float:
+        """The cosmic energy equation's integral (Layzer 1963; Irvine 1961), accumulated over
+        the diagnostics rows by the trapezoid rule in T = ln a:
+
+            d(K + U + W)/dt = -H (2 K + W + 3 (gamma - 1) U)   (adiabatic gas, no shocks),
+
+        so E_total = K + U + W + int (2 K + W + 3 (gamma - 1) U) dln a stays constant up to
+        the integration error and the viscous heating's share (shocks add entropy: after a
+        caustic the sum drifts by the heat they make). K, U, W peculiar and physical."""
+        gamma = next((m.eos.gamma for m in self.modules if hasattr(m, "eos")), 5.0 / 3.0)
+        f = 2.0 * ekin + epot + 3.0 * (gamma - 1.0) * etherm
+        lp = self._lp
+        if lp.li_prev is not None:
+            T0, f0 = lp.li_prev
+            if T > T0:
+                lp.li_sum += 0.5 * (f0 + f) * (T - T0)
+        if lp.li_prev is None or T > lp.li_prev[0]:
+            lp.li_prev = (float(T), float(f))
+        return lp.li_sum
 
     def run(self, *, progress: bool = False) -> RunSummary:
         """Integrate from t_begin to t_end, writing snapshots and diagnostics.
@@ -714,6 +736,7 @@ class Simulation:
             self._setup_done = True
         restored = self._restored
         lp = restored["loop"] if restored is not None else _Loop()
+        self._lp = lp
         if restored is not None:
             self.diagnostics = list(restored["diagnostics"])
         self._preflight(lp)
@@ -1169,19 +1192,24 @@ class _Loop:
     i_stop: int = 0  # index of the stop (output time or t_end) being integrated to
     snapshots: list = field(default_factory=list)  # snapshot file names written so far
     wall_s: float = 0.0  # wall-clock seconds of the run so far (all sessions)
+    li_sum: float = 0.0  # comoving runs: the Layzer-Irvine integral so far
+    li_prev: tuple | None = None  # (ln a, integrand) of the last diagnostics row
 
     def to_state(self) -> dict:
         return {"e0": self.e0, "held": None if self.held is None else dict(self.held),
                 "last_row_step": int(self.last_row_step), "k_out": int(self.k_out),
                 "i_stop": int(self.i_stop), "snapshots": json.dumps(self.snapshots),
-                "wall_s": float(self.wall_s)}
+                "wall_s": float(self.wall_s), "li_sum": float(self.li_sum),
+                "li_prev": json.dumps(self.li_prev)}
 
     @classmethod
     def from_state(cls, d: Mapping) -> "_Loop":
+        prev = json.loads(d["li_prev"]) if "li_prev" in d else None
         return cls(e0=d["e0"], held=None if d["held"] is None else dict(d["held"]),
                    last_row_step=int(d["last_row_step"]), k_out=int(d["k_out"]),
                    i_stop=int(d["i_stop"]), snapshots=list(json.loads(d["snapshots"])),
-                   wall_s=float(d["wall_s"]))
+                   wall_s=float(d["wall_s"]), li_sum=float(d.get("li_sum", 0.0)),
+                   li_prev=None if prev is None else tuple(prev))
 
 
 def _config_diff(old: Mapping, new: Mapping, prefix: str = "") -> dict:
