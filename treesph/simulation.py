@@ -248,17 +248,16 @@ class SelfGravity(ForceModule):
         self._have_old = False
 
     def _periodic(self, p, active, every):
-        """TreePM or Ewald forces in the periodic cube (all particles; the mesh is global)."""
+        """TreePM or Ewald forces on the active particles in the periodic cube."""
         from .periodic import periodic_accelerations
 
         L = self.box
         np.mod(p.pos, L, out=p.pos)
         p.pos[p.pos >= L] = 0.0  # mod can round up to L
-        acc, pot = periodic_accelerations(
+        return periodic_accelerations(
             p.pos, p.mass, p.softening, L, G=self.G, method=self.periodic_method,
             theta=self.theta, pm_grid=self.pm_grid, asmth=self.asmth, rcut=self.rcut,
-            leaf_size=self.leaf_size)
-        return (acc, pot) if every else (acc[active], pot[active])
+            leaf_size=self.leaf_size, active=None if every else active)
 
     def accelerations(self, state: State, active: np.ndarray):
         p = state.particles

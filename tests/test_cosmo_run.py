@@ -1,0 +1,130 @@
+"""Comoving runs end to end: TreePM gravity, the comoving leapfrog, the parameter file."""
+
+import math
+
+import numpy as np
+import pytest
+
+from treesph.config import load_config
+from treesph.cosmology import Cosmology
+from treesph.exact.zeldovich import zeldovich_pancake
+from treesph.particles import Particles
+from treesph.simulation import SelfGravity, Simulation
+
+H0 = 0.1
+G = 43007.1  # GADGET's units
+
+
+def _lattice(n, box, shift=0.5):
+    g = (np.arange(n) + shift) * box / n
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _mean_mass(cosmo, box, n):
+    return cosmo.mean_matter_density(G) * box ** 3 / n ** 3
+
+
+def _run(particles, cosmo, box, a0, a1, dlna=0.05):
+    grav = SelfGravity(G=G, box=box, eta=0.025)
+    sim = Simulation(particles, [grav], t_begin=a0, t_end=a1, dt_max=dlna, max_bins=12,
+                     cosmology=cosmo)
+    sim.run()
+    return sim
+
+
+def test_uniform_lattice_stays_at_rest_under_expansion():
+    cosmo = Cosmology(0.3, 0.7, 0.7, hubble0=H0)
+    n, box = 8, 10000.0
+    q = _lattice(n, box)
+    m = _mean_mass(cosmo, box, n)
+    p = Particles(pos=q.copy(), vel=np.zeros_like(q), mass=np.full(n ** 3, m),
+                  softening=np.full(n ** 3, box / n / 30))
+    _run(p, cosmo, box, 0.05, 0.5)
+    # a perfect lattice feels no force; the TreePM error on it is ~1e-7 of the force a unit
+    # displacement would give, so after a factor 10 in a the drift is round-off: < 1e-6 of the
+    # spacing (measured 2e-9)
+    d = p.pos - q
+    d -= box * np.round(d / box)
+    assert np.abs(d).max() < 1e-6 * box / n
+
+
+def test_single_mode_grows_with_the_linear_growth_factor_in_lcdm():
+    """A small plane-wave displacement psi = A D(a) sin(k q) / k, p = a^2 H f psi: in 1D the
+    Zel'dovich approximation is exact, so the mode's amplitude must follow D(a) of the
+    background (here flat LCDM, where D differs from a by 20 % at a = 1)."""
+    cosmo = Cosmology(0.3, 0.7, 0.7, hubble0=H0)
+    n, box = 8, 20000.0
+    k = 2 * math.pi / box
+    q = _lattice(n, box)
+    a0, a1 = 0.1, 1.0
+    A = 0.02  # delta amplitude at a0: psi = A sin(kq) / k
+    D0 = cosmo.growth_factor(a0)
+    s0 = A * np.sin(k * q[:, 0]) / k
+    pos = q.copy()
+    pos[:, 0] += s0
+    vel = np.zeros_like(q)
+    # canonical p = a^2 dx/dt = a^2 H f psi
+    vel[:, 0] = a0 ** 2 * cosmo.hubble(a0) * cosmo.growth_rate(a0) * s0
+    m = _mean_mass(cosmo, box, n)
+    p = Particles(pos=np.mod(pos, box), vel=vel, mass=np.full(n ** 3, m),
+                  softening=np.full(n ** 3, box / n / 30))
+    _run(p, cosmo, box, a0, a1)
+    d = p.pos[:, 0] - q[:, 0]
+    d -= box * np.round(d / box)
+    amp = 2 * np.mean(d * np.sin(k * q[:, 0])) * k  # projection on the mode
+    want = A * cosmo.growth_factor(a1) / D0
+    # 1e-2: mesh force of a k = 2 pi / L mode on an 8^3 mesh after deconvolution and the
+    # second-order leapfrog in ln a (measured 2.3e-3); D itself would be off by 20 % for
+    # EdS growth, so a wrong background cannot pass
+    assert abs(amp / want - 1) < 1e-2, (amp, want)
+    assert abs(cosmo.growth_factor(a1) / D0 - a1 / a0) > 0.15 * a1 / a0
+
+
+def _pancake_errors(tmp_path, method):
+    cfg = load_config("problems/zeldovich.toml", [
+        "ics.params.n=8", "gravity.softening=266.7", "hydro.enabled=false",
+        "gravity.pm_grid=64", f"gravity.periodic_method={method}",
+        "timestepping.t_end=0.3333333333333333",
+        "output.times=[0.009900990099009901,0.3333333333333333]",
+        "output.checkpoint_interval_s=0"])
+    sim = Simulation.from_config(cfg, output_dir=tmp_path / method)
+    summary = sim.run()
+    assert summary.t_end == pytest.approx(1 / 3, rel=1e-12)
+    from treesph.io import read_snapshot
+
+    snap = read_snapshot(summary.snapshots[-1])
+    assert snap.time == pytest.approx(1 / 3, rel=1e-12)
+    assert snap.redshift == pytest.approx(2.0, rel=1e-9)
+    g = snap.gas
+    x = np.asarray(g.raw("Coordinates"))[:, 0]
+    u = np.asarray(g.raw("Velocities"))[:, 0]
+    ids = np.asarray(g.raw("ParticleIDs")).astype(np.int64)
+    box, n = 64000.0, 8
+    qx = ((ids - 1) // (n * n) + 0.5) * box / n
+    ex = zeldovich_pancake(qx, 1 / 3, box=box, a_caustic=0.5, hubble0=H0)
+    dx = x - ex.x
+    dx -= box * np.round(dx / box)
+    amp = H0 / 0.5 * box / (2 * math.pi)  # |u| of the wave (EdS: constant)
+    rows = sim.diagnostics
+    return (np.abs(dx).max() / (box / n), np.abs(u - ex.vel_gadget).max() / amp,
+            abs(rows[-1]["E_total"] - rows[0]["E_total"]) / rows[-1]["E_kinetic"])
+
+
+def test_zeldovich_pancake_problem_follows_the_exact_solution(tmp_path):
+    """problems/zeldovich.toml at 8^3, gravity only (the gas is cold: its pressure does not
+    matter before the caustic), to z = 2, against the exact solution and against the same
+    run with direct Ewald summation."""
+    tpm = _pancake_errors(tmp_path, "treepm")
+    ewald = _pancake_errors(tmp_path, "ewald")
+    # At s = D/D_c = 2/3 the particles have moved up to 0.85 spacings. Eight sheets of 8 x 8
+    # particles are not the continuous medium of the exact solution: even the exact periodic
+    # force (Ewald) leaves them 4.0 % of a spacing and 19 % of the wave's velocity amplitude
+    # off at the mid-plane sheets (measured); TreePM on a 64^3 mesh 4.6 % and 21 %. Bounds:
+    # 6 % and 30 %, and TreePM within 30 % of Ewald's error.
+    assert tpm[0] < 0.06 and tpm[1] < 0.30, tpm
+    assert tpm[0] < 1.3 * ewald[0] and tpm[1] < 1.3 * ewald[1], (tpm, ewald)
+    # the Layzer-Irvine energy is E_total in comoving runs: with the exact periodic potential
+    # (Ewald) it is conserved to the step error, 2.3e-3 of the kinetic energy (measured).
+    # (TreePM's potential, not its force, carries a configuration-dependent error on
+    # near-lattice positions that shows as 0.18 K here: a known limit, docs/cosmology.md.)
+    assert ewald[2] < 1e-2, ewald
