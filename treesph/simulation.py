@@ -803,7 +803,7 @@ class Simulation:
                 if restored is None:
                     at_output(integ, self._T(self.t_begin))
                 else:
-                    log.info("resuming at t = %.10g (step %d) from %s", integ.time,
+                    log.info("resuming at t = %.10g (step %d) from %s", self._label(integ.time),
                              integ.n_steps, restored["file"])
                 integ.add_callback(on_step)
                 if progress:
@@ -933,12 +933,13 @@ class Simulation:
             if self.checkpoint_interval_s is not None and self.output_dir is not None:
                 path = self._checkpoint(integ, lp, t_wall0, "stop")
                 log.warning("stopped by %s at t = %.10g (step %d); checkpoint %s; resume with: "
-                            "treesph run --restart %s", stop, integ.time, integ.n_steps, path,
-                            self.output_dir)
+                            "treesph run --restart %s", stop, self._label(integ.time),
+                            integ.n_steps, path, self.output_dir)
             else:
                 log.warning("stopped by %s at t = %.10g (step %d); no checkpoint (no output "
-                            "folder or checkpoints off)", stop, integ.time, integ.n_steps)
-            raise RunInterrupted(stop, path, integ.time, self.output_dir)
+                            "folder or checkpoints off)", stop, self._label(integ.time),
+                            integ.n_steps)
+            raise RunInterrupted(stop, path, self._label(integ.time), self.output_dir)
         every = self.checkpoint_interval_s
         if every and self.output_dir is not None and \
                 _time.perf_counter() - self._t_last_checkpoint >= every:
@@ -958,7 +959,7 @@ class Simulation:
             meta["parameters"] = params
         path = write_checkpoint(self.checkpoint_path(), state, meta=meta)
         self._t_last_checkpoint = _time.perf_counter()
-        log.info("checkpoint %s at t = %.10g (step %d, %s, %.2g s)", path, integ.time,
+        log.info("checkpoint %s at t = %.10g (step %d, %s, %.2g s)", path, self._label(integ.time),
                  integ.n_steps, kind, self._t_last_checkpoint - t0)
         return path
 
