@@ -24,6 +24,7 @@ nav:
   - Validation:
       - Sod, Sedov, Noh: hydro_validation.md
       - Quick report: validation_quick.md
+      - Full report: validation.md
       - Evrard vs GADGET-2: evrard.md
   - Benchmarks:
       - Gravity: benchmarks/gravity.md
@@ -49,3 +50,8 @@ nav:
       - treesph.config: api/treesph.config.md
       - treesph.nbody: api/treesph.nbody.md
       - treesph.plots: api/treesph.plots.md
+      - treesph.profiles: api/treesph.profiles.md
+      - treesph.movie: api/treesph.movie.md
+      - treesph.cosmology: api/treesph.cosmology.md
+      - treesph.comoving: api/treesph.comoving.md
+      - treesph.power_spectrum: api/treesph.power_spectrum.md

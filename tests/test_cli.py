@@ -203,3 +203,92 @@ def test_render_and_plot_energy_commands(params, tmp_path):
     assert main(["render", str(tmp_path / "missing.hdf5"), "-o", str(tmp_path / "x.png")]) == 2
     assert not (tmp_path / "x.png").exists()
     assert main(["plot-energy", str(tmp_path / "nowhere")]) == 2
+
+
+# ------------------------------------------------------------------ profile, movie, validate
+
+def _plummer_snapshots(folder, n=3):
+    """A Plummer sphere (kpc, 1e10 Msun) written n times at t = 0, 1, 2 (no run needed)."""
+    from treesph.ics import plummer
+    from treesph.io import write_snapshot
+    from treesph.units import UnitSystem
+
+    folder.mkdir()
+    p = plummer(600, seed=3, r_max=5.0)
+    us = UnitSystem(length="1 kpc", mass="1e10 Msun", velocity="1 km/s")
+    for k in range(n):
+        write_snapshot(folder / f"snapshot_{k:03d}.hdf5", p, time=float(k), units=us)
+    return folder
+
+
+def test_profile_and_movie_commands(tmp_path, capsys):
+    import json
+
+    from PIL import Image
+
+    run = _plummer_snapshots(tmp_path / "run")
+    png, js = tmp_path / "prof.png", tmp_path / "prof.json"
+    assert main(["profile", str(run / "snapshot_000.hdf5"), "--bins", "10", "--r-min",
+                 "0.05 kpc", "--r-max", "5", "-o", str(png), "--json", str(js),
+                 "--quiet"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    d = json.loads(js.read_text())
+    assert d["kind"] == "radial" and len(d["x"]) == 10 and d["x_unit"] == "kpc"
+    assert main(["profile", str(run / "snapshot_000.hdf5"), "--kind", "cylindrical",
+                 "--field", "v_phi", "--axis", "0,0,1", "--linear", "-o",
+                 str(tmp_path / "vphi.png"), "--quiet"]) == 0
+    # bad input: exit 2 with one line, no file
+    capsys.readouterr()
+    assert main(["profile", str(run / "snapshot_000.hdf5"), "--field", "nope", "-o",
+                 str(tmp_path / "x.png")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.png").exists()
+
+    frames = tmp_path / "frames"
+    assert main(["movie", str(run), "--resolution", "24", "-o", str(frames),
+                 "--quiet"]) == 0
+    cmd = capsys.readouterr().out.strip()
+    assert cmd.startswith("ffmpeg ") and "frame_%04d.png" in cmd  # printed for the user
+    names = sorted(p.name for p in frames.glob("frame_*.png"))
+    assert names == ["frame_0000.png", "frame_0001.png", "frame_0002.png"]
+    sizes = {Image.open(frames / n).size for n in names}
+    assert len(sizes) == 1  # frames of one size, for ffmpeg
+    scales = {(Image.open(frames / n).text["treesph:vmin"],
+               Image.open(frames / n).text["treesph:vmax"]) for n in names}
+    assert len(scales) == 1  # and one colour scale
+    assert main(["movie", str(tmp_path / "nowhere")]) == 2
+
+
+def test_validate_smoke_reports_and_skips_missing_scripts(tmp_path, capsys):
+    """``treesph validate --smoke`` on two problems: the report has each problem's figure,
+    error figures, timing and reproducing command; a registered problem whose analysis script
+    is missing is skipped with a note instead of failing the suite; a bad name is bad input."""
+    import json
+    import runpy
+
+    root = Path(treesph.__file__).resolve().parent.parent
+    if not (root / "analysis" / "validate.py").is_file():
+        pytest.skip("no source checkout")
+    out = tmp_path / "report"
+    assert main(["validate", "--smoke", "--problems", "sod", "kepler", "--output",
+                 str(out), "--quiet"]) == 0
+    text = (out / "validation_smoke.md").read_text()
+    for needle in ("## sod", "## kepler", "L1(rho), binned", "relative orbit",
+                   "treesph run problems/sod.toml", "treesph validate --smoke --problems sod",
+                   "figures/validation_smoke_sod.png", "updates per second"):
+        assert needle in text, needle
+    assert (out / "figures" / "validation_smoke_sod.png").read_bytes()[:4] == b"\x89PNG"
+    rows = json.loads((out / "figures" / "validation_smoke.json").read_text())["rows"]
+    by = {r["problem"]: r for r in rows}
+    assert by["sod"]["wall_s"] > 0 and by["sod"]["updates_per_s"] > 0
+    assert by["kepler"]["metrics"]["max |r - r_IAS15| / a (relative orbit)"] < 1e-3
+    # a registered problem whose analysis script is missing (here: a folder without any) is
+    # skipped with a note, whatever the checkout holds; so is one made for --full only
+    mod = runpy.run_path(str(root / "analysis" / "validate.py"))
+    for name in ("sod", "disc", "ring"):
+        reason = mod["_skip_reason"](mod["BY_NAME"][name], "smoke", tmp_path, tmp_path)
+        assert f"analysis/{name}.py is not there" in reason
+    assert mod["_skip_reason"](mod["BY_NAME"]["evrard_gadget"], "quick", root / "analysis",
+                               root.parent / "shared" / "data") is not None  # --full only
+    assert main(["validate", "--smoke", "--problems", "nosuch", "--output", str(out)]) == 2
+    assert "unknown" in capsys.readouterr().err

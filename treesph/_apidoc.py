@@ -17,7 +17,8 @@ MODULES = (
     "treesph.gravity", "treesph.hydro", "treesph.hydro.eos", "treesph.kernels",
     "treesph.integrator", "treesph.simulation", "treesph.external", "treesph.particles",
     "treesph.ics", "treesph.exact", "treesph.io", "treesph.render", "treesph.track",
-    "treesph.units", "treesph.config", "treesph.nbody", "treesph.plots",
+    "treesph.units", "treesph.config", "treesph.nbody", "treesph.plots", "treesph.profiles",
+    "treesph.movie", "treesph.cosmology", "treesph.comoving", "treesph.power_spectrum",
 )
 
 

@@ -5,6 +5,11 @@
     treesph run --restart DIR [PARAMS.toml] [--set ...]   (continue from DIR/restart/)
     treesph info SNAPSHOT
     treesph convert-params RUN.param > run.toml
+    treesph render SNAPSHOT [--field density] [-o out.png]
+    treesph profile SNAPSHOT [--field density] [--kind radial|cylindrical] [-o out.png]
+    treesph movie OUTDIR [--field density] [-o FRAMEDIR] [--movie run.gif]
+    treesph plot-energy OUTDIR;  treesph track OUTDIR --ids ...
+    treesph validate [--smoke | --quick | --full] [--output DIR]
     treesph --version
 
 Logging goes to stderr through the ``treesph`` logger (INFO). A progress bar over simulation
@@ -164,14 +169,85 @@ def _parser() -> argparse.ArgumentParser:
                                                           "OUTDIR/tracks.csv)")
     tr.add_argument("--base", default="snapshot", help="snapshot file stem (default snapshot)")
 
+    pr = sub.add_parser(
+        "profile", help="plot a radial or cylindrical profile of a snapshot",
+        description="Bin a snapshot's particles in spherical shells (radial) or annuli about "
+                    "an axis (cylindrical) and plot a field's profile with units from the "
+                    "snapshot (docs/rendering.md).")
+    pr.add_argument("snapshot", metavar="SNAPSHOT", help="snapshot file")
+    pr.add_argument("--field", default="density",
+                    help="density (shell density; Sigma for cylindrical), enclosed_mass, v_r, "
+                         "v_phi, v_R, scale_height, count, sph_density, or a dataset, e.g. "
+                         "InternalEnergy, Velocities_z")
+    pr.add_argument("--kind", default="radial", choices=("radial", "cylindrical"))
+    pr.add_argument("--bins", type=int, default=32, help="number of bins (default 32)")
+    pr.add_argument("--r-min", help="inner radius, e.g. 0.01 or '10 pc' (default: the "
+                                    "smallest, or 0 with --linear)")
+    pr.add_argument("--r-max", help="outer radius (default: the largest)")
+    pr.add_argument("--linear", action="store_true", help="linear bins (default logarithmic)")
+    pr.add_argument("--center", "--centre", dest="center",
+                    help="centre 'x,y,z' (default: the centre of mass)")
+    pr.add_argument("--axis", default="z",
+                    help="cylindrical axis: x, y, z, L (the angular momentum) or 'ax,ay,az'")
+    pr.add_argument("--z-max", help="cylindrical: keep |z| <= z_max only")
+    pr.add_argument("--weights", default="mass", choices=("mass", "volume", "none"),
+                    help="weighting of a field's mean and percentiles")
+    pr.add_argument("--ptype", help="particle type: a number, a name or 'all' (default: gas "
+                                    "if any, else all)")
+    pr.add_argument("-o", "--output", metavar="PNG", help="output file (default "
+                                                          "SNAPSHOT_profile_FIELD.png)")
+    pr.add_argument("--json", metavar="JSON", help="also write the profile as JSON")
+    pr.add_argument("--quiet", "-q", action="store_true", help="log warnings and errors only")
+
+    mv = sub.add_parser(
+        "movie", help="render one frame per snapshot of a run, on one colour scale",
+        description="Render every snapshot of a run folder as a numbered PNG frame "
+                    "(frame_0000.png, ...) with one colour scale and one frame for all, and "
+                    "print the ffmpeg command that makes a movie of them (docs/rendering.md).")
+    mv.add_argument("outdir", metavar="OUTDIR", help="a run's output folder")
+    mv.add_argument("--field", default="density",
+                    help="density (default) or a dataset name, e.g. InternalEnergy")
+    mv.add_argument("--axis", default="z", choices=("x", "y", "z"), help="line of sight")
+    mv.add_argument("--width", help="frame width, e.g. 10 or '10 kpc' (default: the first "
+                                    "snapshot's extent)")
+    mv.add_argument("--center", "--centre", dest="center",
+                    help="frame centre 'x,y,z' (default: the first snapshot's)")
+    mv.add_argument("--follow", help="'com' (follow the centre of mass) or ParticleIDs "
+                                     "'1,2,3' to keep centred")
+    mv.add_argument("--kind", default="projection", choices=("projection", "slice"))
+    mv.add_argument("--resolution", type=int, default=512, help="pixels per side")
+    mv.add_argument("--ptype", help="particle type (as for render)")
+    mv.add_argument("--cmap", default="viridis")
+    mv.add_argument("--linear", action="store_true", help="linear colour scale (default log)")
+    mv.add_argument("--vmin", type=float)
+    mv.add_argument("--vmax", type=float)
+    mv.add_argument("--scale", default="ends", choices=("ends", "first", "last", "all"),
+                    help="frames that set the colour scale when vmin/vmax are not given")
+    mv.add_argument("--base", default="snapshot", help="snapshot file stem (default snapshot)")
+    mv.add_argument("--movie", metavar="FILE", help="also write FILE.gif (Pillow) or FILE.mp4 "
+                                                    "(if ffmpeg is installed)")
+    mv.add_argument("--fps", type=int, default=10, help="frames per second (default 10)")
+    mv.add_argument("-o", "--output", metavar="FRAMEDIR",
+                    help="frame folder (default OUTDIR/frames_FIELD)")
+    mv.add_argument("--quiet", "-q", action="store_true", help="log warnings and errors only")
+
     va = sub.add_parser(
-        "validate", help="run the problem suite against exact solutions and write the report",
-        description="Run Sod, Sedov and Noh, compare each with its exact solution and write "
-                    "validation.md (needs a source checkout: it runs analysis/validate.py).")
+        "validate", help="run the problem suite against its references and write the report",
+        description="Run the problem suite (Sod, Sedov, Noh, advection, Evrard, Kepler and "
+                    "Plummer against rebound, disc and ring where their scripts exist), "
+                    "compare each with its reference and write validation.md (needs a source "
+                    "checkout: it runs analysis/validate.py).")
     mode = va.add_mutually_exclusive_group()
+    mode.add_argument("--smoke", action="store_true", help="tiny runs for CI (seconds each)")
     mode.add_argument("--quick", action="store_true", help="small runs, minutes (default)")
-    mode.add_argument("--full", action="store_true", help="the problem files as they are")
+    mode.add_argument("--full", action="store_true",
+                      help="the published report: the problem files, with speed-against-"
+                           "error studies at three resolutions")
     va.add_argument("--output", metavar="DIR", help="report folder (default docs/)")
+    va.add_argument("--problems", nargs="+", metavar="NAME", help="a subset of the suite")
+    va.add_argument("--keep-others", action="store_true",
+                    help="with --problems: keep the other problems' earlier results in the "
+                         "report")
     va.add_argument("--quiet", "-q", action="store_true", help="log warnings and errors only")
     return ap
 
@@ -341,6 +417,57 @@ def _cmd_track(args) -> int:
     return EXIT_OK
 
 
+def _cmd_profile(args) -> int:
+    from .profiles import profile_snapshot
+
+    out = args.output
+    if out is None:
+        stem = os.path.splitext(args.snapshot)[0]
+        out = f"{stem}_profile_{args.field}.png"
+    axis = args.axis
+    if "," in axis:
+        try:
+            axis = [float(v) for v in axis.split(",")]
+        except ValueError:
+            return _fail(EXIT_BAD_INPUT, ValueError(f"--axis: cannot read {args.axis!r}"))
+    try:
+        profile_snapshot(args.snapshot, field=args.field, kind=args.kind, bins=args.bins,
+                         r_min=args.r_min, r_max=args.r_max, log=not args.linear,
+                         centre=args.center, axis=axis, ptype=args.ptype,
+                         weights=None if args.weights == "none" else args.weights,
+                         z_max=args.z_max, out=out, json_out=args.json)
+    except (FileNotFoundError, IsADirectoryError, PermissionError, ValueError, OSError) as exc:
+        return _fail(EXIT_BAD_INPUT, exc)
+    log.info("wrote %s%s", out, f" and {args.json}" if args.json else "")
+    return EXIT_OK
+
+
+def _cmd_movie(args) -> int:
+    from .movie import ffmpeg_command, render_frames
+
+    follow = args.follow
+    if follow is not None and follow.strip().lower() != "com":
+        try:
+            follow = [int(v) for v in follow.replace(",", " ").split()]
+        except ValueError:
+            return _fail(EXIT_BAD_INPUT, ValueError(
+                f"--follow: expected 'com' or ParticleIDs, got {args.follow!r}"))
+    try:
+        frames = render_frames(args.outdir, field=args.field, axis=args.axis,
+                               width=args.width, centre=args.center, kind=args.kind,
+                               resolution=args.resolution, vmin=args.vmin, vmax=args.vmax,
+                               out=args.output, follow=follow, log=not args.linear,
+                               cmap=args.cmap, ptype=args.ptype, scale=args.scale,
+                               base=args.base, movie=args.movie, fps=args.fps)
+    except (FileNotFoundError, IsADirectoryError, PermissionError, ValueError, OSError) as exc:
+        return _fail(EXIT_BAD_INPUT, exc)
+    folder = frames[0].parent
+    digits = len(frames[0].stem.split("_")[-1])
+    log.info("wrote %d frames to %s", len(frames), folder)
+    print(" ".join(ffmpeg_command(folder, folder / "movie.mp4", fps=args.fps, digits=digits)))
+    return EXIT_OK
+
+
 def _cmd_validate(args) -> int:
     import runpy
     from pathlib import Path
@@ -351,9 +478,12 @@ def _cmd_validate(args) -> int:
             f"treesph validate runs {script}, which is not there: it needs a source checkout "
             "(pip install -e .)"))
     mod = runpy.run_path(str(script))
+    mode = "full" if args.full else "smoke" if args.smoke else "quick"
     try:
-        mod["validate"]("full" if args.full else "quick", args.output)
-    except (FileNotFoundError, ValueError, OSError) as exc:
+        mod["validate"](mode, args.output, args.problems, keep_others=args.keep_others)
+    except ValueError as exc:  # a bad mode or problem name, before anything runs
+        return _fail(EXIT_BAD_INPUT, exc)
+    except (RuntimeError, OSError) as exc:  # a problem failed to run (the report says why)
         return _fail(EXIT_RUN_ERROR, exc)
     return EXIT_OK
 
@@ -379,6 +509,10 @@ def main(argv=None) -> int:
             return _cmd_validate(args)
         if args.command == "track":
             return _cmd_track(args)
+        if args.command == "profile":
+            return _cmd_profile(args)
+        if args.command == "movie":
+            return _cmd_movie(args)
         return _cmd_info(args)
     finally:
         log.removeHandler(handler)
