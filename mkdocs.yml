@@ -15,6 +15,7 @@ nav:
       - Exact solutions: exact_solutions.md
       - Hydro initial conditions: hydro_ics.md
       - Cosmology: cosmology.md
+      - Relaxed initial conditions: relaxation.md
   - Data:
       - Snapshots: snapshots.md
       - GADGET interoperability: gadget_interop.md

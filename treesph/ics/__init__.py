@@ -148,3 +148,4 @@ register_ics("evrard", evrard,
              uses_G=True)
 from . import disc as _disc  # noqa: E402,F401  (registers the "disc" and "ring" ICs)
 from . import cosmo as _cosmo  # noqa: E402,F401  (registers "cosmo_box", "zeldovich_pancake")
+from . import relax as _relax  # noqa: E402,F401  (registers "evrard_relaxed")
