@@ -15,6 +15,7 @@ nav:
       - Exact solutions: exact_solutions.md
       - Hydro initial conditions: hydro_ics.md
       - Cosmology: cosmology.md
+      - Periodic gravity: periodic_gravity.md
       - Relaxed initial conditions: relaxation.md
   - Data:
       - Snapshots: snapshots.md
@@ -32,6 +33,7 @@ nav:
       - SPH: benchmarks/hydro.md
       - N-body run: benchmarks/nbody_run.md
       - Rendering: benchmarks/render.md
+      - TreePM: benchmarks/treepm.md
   - API:
       - Index: api/index.md
       - treesph.gravity: api/treesph.gravity.md
@@ -56,3 +58,4 @@ nav:
       - treesph.cosmology: api/treesph.cosmology.md
       - treesph.comoving: api/treesph.comoving.md
       - treesph.power_spectrum: api/treesph.power_spectrum.md
+      - treesph.periodic: api/treesph.periodic.md

@@ -226,6 +226,12 @@ class SelfGravity(ForceModule):
             raise ValueError(f"SelfGravity: periodic_method must be 'treepm' or 'ewald', got "
                              f"{periodic_method!r}")
         self.box = None if box is None else float(box)
+        if self.box is not None and (kernel != "spline" or criterion != "geometric"
+                                     or method != "tree"):
+            raise ValueError(f"gravity: periodic gravity (gravity.box) uses the spline kernel "
+                             f"and the geometric criterion (gravity.method = 'tree' with "
+                             f"periodic_method = 'treepm' or 'ewald'); got kernel = {kernel!r}, "
+                             f"criterion = {criterion!r}, method = {method!r}")
         self.periodic_method = periodic_method
         self.pm_grid = None if pm_grid is None else int(pm_grid)
         self.asmth = float(asmth)
