@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from ..gravity import _check_per_particle
+
 __all__ = ["check_box", "check_positions", "check_per_particle", "check_positive",
            "check_active"]
 
@@ -44,22 +46,8 @@ def check_positions(name: str, pos, box: float) -> np.ndarray:
     return arr
 
 
-def check_per_particle(name: str, value, n: int, *, positive: bool) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    elif arr.shape != (n,):
-        raise ValueError(f"{name}: expected a scalar or shape ({n},), got shape {arr.shape}")
-    else:
-        arr = np.ascontiguousarray(arr)
-    if n == 0:
-        return arr
-    bad = ~np.isfinite(arr) | ((arr <= 0) if positive else (arr < 0))
-    if bad.any():
-        i = int(np.argmax(bad))
-        need = "> 0" if positive else ">= 0"
-        raise ValueError(f"{name}: must be finite and {need}; index {i} has {arr[i]!r}")
-    return arr
+# the same per-particle validation as the isolated gravity's
+check_per_particle = _check_per_particle
 
 
 def check_positive(name: str, value) -> float:
