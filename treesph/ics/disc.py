@@ -272,7 +272,7 @@ def _common(name, M, softening, cs0, R0, q, G):
 
 
 def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 1.0,
-         R_out: float = 4.0, p: float = 1.0, cs0: float = 0.05, R0: float = 1.0,
+         R_out: float = 2.5, p: float = 1.0, cs0: float = 0.05, R0: float = 1.0,
          q: float = 0.25, softening: float = 0.1, sampling: str = "random", G: float = 1.0,
          seed: int = 0, kernel: str = "cubic", n_ngb: float | None = None) -> Particles:
     """A locally isothermal gas disc, Sigma ∝ R^-p on [R_in, R_out], in equilibrium about a
@@ -289,7 +289,7 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
     p : Sigma ∝ R^-p (p = 1: equal mass per unit radius).
     cs0, R0, q : c_s = cs0 (R / R0)^-q, the run's hydro.sound_speed, hydro.R0, hydro.q. The
         defaults give H / R = 0.05 at R = 1 (0.0504 with the softening) rising as R^(1/4) to
-        0.071 at R = 4.
+        0.063 at R = 2.5.
     sampling : "random" or "quasi" (stratified radii, golden-angle azimuths; less noise).
     G, seed, kernel, n_ngb : the gravitational constant, the random seed, and the kernel and
         neighbour number of the first guess of h.

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..gravity import _check_per_particle
+from ..gravity import _check_active, _check_per_particle
 
 __all__ = ["check_box", "check_positions", "check_per_particle", "check_positive",
            "check_active"]
@@ -60,18 +60,4 @@ def check_positive(name: str, value) -> float:
     return v
 
 
-def check_active(active, n: int) -> np.ndarray:
-    """Indices (or a boolean mask) of the targets -> sorted-as-given int64 indices."""
-    if active is None:
-        return np.arange(n, dtype=np.int64)
-    idx = np.asarray(active)
-    if idx.dtype == bool:
-        if idx.shape != (n,):
-            raise ValueError(f"active: a boolean mask must have shape ({n},), got {idx.shape}")
-        return np.flatnonzero(idx).astype(np.int64)
-    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
-        raise ValueError(f"active: expected 1-D integer indices or a mask, got {idx.dtype} "
-                         f"with shape {idx.shape}")
-    if idx.size and (idx.min() < 0 or idx.max() >= n):
-        raise ValueError(f"active: indices must be in [0, {n}), got {idx.min()}..{idx.max()}")
-    return np.ascontiguousarray(idx, dtype=np.int64)
+check_active = _check_active  # indices or a boolean mask -> int64 indices
