@@ -128,3 +128,41 @@ def test_zeldovich_pancake_problem_follows_the_exact_solution(tmp_path):
     # (TreePM's potential, not its force, carries a configuration-dependent error on
     # near-lattice positions that shows as 0.18 K here: a known limit, docs/cosmology.md.)
     assert ewald[2] < 1e-2, ewald
+
+
+def test_uniform_gas_keeps_its_entropy_under_pure_expansion():
+    """A uniform periodic gas lattice in EdS with SPH and TreePM: no pressure gradients, no
+    forces, the Hubble flow makes every pair recede (no viscosity), so the entropy stays put
+    and the physical u falls as a^(-3 (gamma - 1)) = a^-2 (adiabatic expansion)."""
+    from treesph.hydro.eos import EOS
+    from treesph.hydro.module import SPH
+
+    cosmo = Cosmology(1.0, 0.0, 1.0, hubble0=H0)
+    # 8^3: a lattice commensurate with TreePM's 16^3 mesh (on one that is not, e.g. 6^3 or
+    # 7^3, the mesh's anisotropy leaves spurious forces of 5-13 % of G m / spacing^2, which
+    # a perfect lattice shows bare: docs/periodic_gravity.md)
+    n, box = 8, 8000.0
+    q = _lattice(n, box)
+    m = _mean_mass(cosmo, box, n)
+    u0 = 50.0  # (km/s)^2
+    p = Particles(pos=q.copy(), vel=np.zeros_like(q), mass=np.full(n ** 3, m),
+                  softening=np.full(n ** 3, box / n / 30), u=np.full(n ** 3, u0),
+                  ptype=np.zeros(n ** 3, np.int8))
+    sph = SPH(EOS.adiabatic(5.0 / 3.0), box=box, courant=0.15)
+    grav = SelfGravity(G=G, box=box, eta=0.025)
+    a0, a1 = 0.1, 0.4
+    sim = Simulation(p, [grav, sph], t_begin=a0, t_end=a1, dt_max=0.05, max_bins=12,
+                     cosmology=cosmo)
+    first = []
+    sim.add_callback(lambda s_, integ: first.append(sph.entropy.copy()) if not first else None)
+    sim.run()
+    A0 = first[0]  # after the first step (the module sets the entropy up in run())
+    # entropy: only round-off (no viscosity acts on receding pairs, pressure forces cancel
+    # on the lattice); 1e-10 relative
+    assert np.allclose(sph.entropy, A0, rtol=1e-10, atol=0)
+    # u_phys = u0 (a0 / a1)^2 for gamma = 5/3; the lattice's SPH density is uniform, so
+    # the same for every particle to the h iteration's tolerance (1e-5 in h -> 3e-5 in rho)
+    assert np.allclose(p.u, u0 * (a0 / a1) ** 2, rtol=1e-4), (p.u.min(), p.u.max())
+    d = p.pos - q
+    d -= box * np.round(d / box)
+    assert np.abs(d).max() < 1e-6 * box / n  # and the lattice stays at rest
