@@ -16,6 +16,7 @@ nav:
       - Hydro initial conditions: hydro_ics.md
       - Cosmology: cosmology.md
       - Periodic gravity: periodic_gravity.md
+      - Accretion discs: disc.md
       - Relaxed initial conditions: relaxation.md
   - Data:
       - Snapshots: snapshots.md

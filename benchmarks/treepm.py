@@ -11,6 +11,12 @@ scaled from the targets to all N.
 
     python benchmarks/treepm.py                       # the report in docs/ (~5 min)
     python benchmarks/treepm.py --sizes 64 --dists random --targets 300   # quick look
+    python benchmarks/treepm.py --tree-ewald --sizes 64 --dists random,plummer
+
+``--tree-ewald`` runs only the tree-with-Ewald method (GADGET-2's periodic mode without PM,
+``method="tree_ewald"``) at ``--te-thetas``, beside a TreePM rerun at the default settings
+and a fresh Ewald reference on the same targets, and merges those rows into the report's
+existing JSON (the other TreePM rows are kept as they were).
 """
 
 from __future__ import annotations
@@ -119,6 +125,32 @@ def run_case(dist, n1, n_targets, rows):
               f"median {err['median']:.2e} p99 {err['p99']:.2e}", flush=True)
 
 
+def run_tree_ewald_case(dist, n1, n_targets, thetas, rows):
+    """The tree-with-Ewald rows of one case, with a TreePM default rerun (same load)."""
+    pos = DISTS[dist](n1)
+    n = pos.shape[0]
+    m = np.full(n, 1.0 / n)
+    eps = L / n1 / 30.0
+    tgt = np.sort(np.random.default_rng(9).choice(n, n_targets, replace=False))
+    _, _, (ref, _) = timed(lambda: ewald_direct(pos, m, L, softening=eps, targets=tgt))
+    wall, cpu, (acc, _) = timed(lambda: periodic_accelerations(pos, m, eps, L, theta=0.5))
+    err = errors(acc[tgt], ref)
+    rows.append({"dist": dist, "n": n, "method": "TreePM (rerun)", "theta": 0.5,
+                 "pm_grid": n1, "asmth": 1.25, "wall": wall, "cpu": cpu, "err": err,
+                 "note": "default TreePM, rerun beside the tree+Ewald rows"})
+    print(f"{dist} N={n}: TreePM {cpu:.2f} s cpu, median {err['median']:.2e} "
+          f"p99 {err['p99']:.2e}", flush=True)
+    for theta in thetas:
+        wall, cpu, (acc, _) = timed(lambda t=theta: periodic_accelerations(
+            pos, m, eps, L, method="tree_ewald", theta=t))
+        err = errors(acc[tgt], ref)
+        rows.append({"dist": dist, "n": n, "method": "tree+Ewald", "theta": theta,
+                     "pm_grid": None, "asmth": None, "wall": wall, "cpu": cpu, "err": err,
+                     "note": "Barnes-Hut monopoles, nearest images + Ewald correction"})
+        print(f"  tree+Ewald theta={theta}: {wall:.2f} s wall, {cpu:.2f} s cpu, "
+              f"median {err['median']:.2e} p99 {err['p99']:.2e}", flush=True)
+
+
 def _series(tp, vary, n):
     """The rows of one sweep, with the default point (theta 0.5, pm_grid N^(1/3), 1.25)."""
     g = round(n ** (1 / 3))
@@ -161,6 +193,15 @@ def write_report(rows, extra, cmd):
                 if r["vary"] == vary:
                     ax.annotate(_label(r, vary), (r["cpu"], r["err"]["median"]), fontsize=7,
                                 color=col, textcoords="offset points", xytext=(3, -9))
+        te = sorted((r for r in sel if r["method"] == "tree+Ewald"), key=lambda r: r["cpu"])
+        for key, mk in (("median", "o-"), ("p99", "s--")):
+            if te:
+                ax.plot([r["cpu"] for r in te], [r["err"][key] for r in te], mk, color="C3",
+                        mfc="none" if key == "p99" else "C3", ms=4,
+                        label=f"{key}, tree+Ewald (θ)")
+        for r in te:
+            ax.annotate(f"θ={r['theta']}", (r["cpu"], r["err"]["median"]), fontsize=7,
+                        color="C3", textcoords="offset points", xytext=(3, -9))
         ewald = [r["cpu"] for r in sel if r["method"] == "direct Ewald"]
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -190,6 +231,13 @@ def write_report(rows, extra, cmd):
          "asmth 1.25 (GADGET-2's). `ipp`: list entries per particle (nodes + particles "
          "handed to the pair loops, before the r_cut mask)."),
         "",
+        ("`tree+Ewald` rows (red in the figure): `method=\"tree_ewald\"`, GADGET-2's "
+         "periodic mode without PM (Barnes-Hut monopoles over nearest images, no cutoff, plus "
+         "the tabulated Ewald correction of every accepted node and particle), made by the "
+         "`--tree-ewald` command in the notes, beside a `TreePM (rerun)` row at the default "
+         "settings timed in the same run. Not run at 128^3: scaled as N log N from 64^3 it "
+         "would take ~5 CPU minutes per evaluation."),
+        "",
         "![error vs time](../figures/treepm.png)",
         "",
     ]
@@ -204,6 +252,14 @@ def write_report(rows, extra, cmd):
             if r["method"] == "direct Ewald":
                 lines.append(f"| direct Ewald | – | – | – | {r['wall']:.1f} | {r['cpu']:.1f} "
                              f"| – | – | – | {n - 1} | 0 | 0 | 0 | 0 | {r['note']} |")
+            elif r["method"] in ("tree+Ewald", "TreePM (rerun)"):
+                e = r["err"]
+                pm = "–" if r["pm_grid"] is None else r["pm_grid"]
+                am = "–" if r["asmth"] is None else r["asmth"]
+                lines.append(
+                    f"| {r['method']} | {r['theta']} | {pm} | {am} | {r['wall']:.2f} | "
+                    f"{r['cpu']:.2f} | – | – | – | – | {e['median']:.2e} | {e['p90']:.2e} | "
+                    f"{e['p99']:.2e} | {e['max']:.2e} | {r['note']} |")
             else:
                 e = r["err"]
                 lines.append(
@@ -230,6 +286,10 @@ def main():
                     help="largest size for the Zel'dovich set (keeps the run under 5 min)")
     ap.add_argument("--targets", type=int, default=1000)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--tree-ewald", action="store_true",
+                    help="run only the tree+Ewald rows (and a TreePM rerun) and merge them "
+                         "into docs/figures/treepm.json")
+    ap.add_argument("--te-thetas", default="0.5", help="opening angles for --tree-ewald")
     ap.add_argument("--replot", action="store_true",
                     help="rewrite the report from docs/figures/treepm.json, without running")
     args = ap.parse_args()
@@ -244,6 +304,27 @@ def main():
     warm = random_set(16)
     periodic_accelerations(warm, np.full(len(warm), 1.0), 0.001, L)
     ewald_direct(warm, np.full(len(warm), 1.0), L, softening=0.001, targets=[0])
+    if args.tree_ewald:
+        path = ROOT / "docs" / "figures" / "treepm.json"
+        data = json.loads(path.read_text())
+        old = data.pop("rows")
+        periodic_accelerations(warm, np.full(len(warm), 1.0), 0.001, L, method="tree_ewald")
+        new = []
+        t0 = time.perf_counter()
+        for n1 in (int(s) for s in args.sizes.split(",")):
+            for dist in args.dists.split(","):
+                run_tree_ewald_case(dist, n1, args.targets,
+                                    [float(t) for t in args.te_thetas.split(",")], new)
+        done = {(r["dist"], r["n"]) for r in new}
+        rows = [r for r in old if not ((r["dist"], r["n"]) in done and r["method"] in
+                                       ("tree+Ewald", "TreePM (rerun)"))] + new
+        cmd = ("python benchmarks/treepm.py " + " ".join(sys.argv[1:])).strip()
+        data["tree+Ewald command"] = (f"{cmd} (wall {time.perf_counter() - t0:.0f} s; "
+                                      f"{numba.get_num_threads()} threads)")
+        if not args.no_write:
+            write_report(rows, data, data.get("command", "python benchmarks/treepm.py"))
+            print("merged into docs/benchmarks/treepm.md, docs/figures/treepm.png and .json")
+        return
     rows = []
     t0 = time.perf_counter()
     for n1 in (int(s) for s in args.sizes.split(",")):

@@ -493,3 +493,109 @@ def test_bad_input():
     # an empty set is fine
     acc, pot = periodic_accelerations(np.zeros((0, 3)), np.zeros(0), 0.0, 1.0)
     assert acc.shape == (0, 3) and pot.shape == (0,)
+
+
+# ------------------------------------------- tree with the Ewald correction ("tree_ewald")
+
+@pytest.fixture(scope="module", params=["random", "plummer"])
+def te_config(request):
+    """~2000 particles, with the direct Ewald reference (same table, same softening)."""
+    if request.param == "random":
+        pos = np.random.default_rng(11).uniform(0, L, size=(2000, 3))
+    else:  # two Plummer spheres (a = L/50) in a uniform background
+        pos = _plummer_spheres(np.random.default_rng(11), 2, 600, 800, 0.02)
+    n = pos.shape[0]
+    m = np.full(n, 1.0 / n)
+    eps = 0.002
+    acc, pot = ewald_direct(pos, m, L, softening=eps)
+    return request.param, pos, m, eps, acc, pot
+
+
+# measured at theta = 0.5 (seeds 11, 12, 13): random median 1.1-1.3e-2, p99 7.5-9.2e-2;
+# Plummer median 1.6-1.7e-3, p99 1.5-4.4e-2. Bounds ~1.5x the worst seed. The error is the
+# monopole's (GADGET-2's walk has no quadrupoles): in a near-uniform periodic box the net
+# force is a small residual of large, cancelling node forces, so its relative error is ~10x
+# that of a clustered set (which is why GADGET-2 prefers TreePM there)
+TE_BOUNDS = {"random": (1.9e-2, 0.14), "plummer": (2.5e-3, 6.5e-2)}
+# max |pot - pot_ref| / max |pot_ref| at theta = 0.5: measured random 0.08-0.19 (the periodic
+# potential of a uniform set is itself a small residual), Plummer 0.8-1.4e-3
+TE_POT_BOUNDS = {"random": 0.3, "plummer": 2.5e-3}
+
+
+def _rel_err(acc, ref):
+    return np.linalg.norm(acc - ref, axis=1) / np.linalg.norm(ref, axis=1)
+
+
+def test_tree_ewald_matches_ewald(te_config):
+    name, pos, m, eps, acc_ref, pot_ref = te_config
+    acc, pot = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=0.5)
+    err = _rel_err(acc, acc_ref)
+    med_max, p99_max = TE_BOUNDS[name]
+    assert np.median(err) < med_max
+    assert np.percentile(err, 99) < p99_max
+    assert np.abs(pot - pot_ref).max() < TE_POT_BOUNDS[name] * np.abs(pot_ref).max()
+
+
+def test_tree_ewald_converges_to_ewald_as_theta_falls(te_config):
+    _, pos, m, eps, acc_ref, pot_ref = te_config
+    med = []
+    for theta in (0.7, 0.5, 0.3):
+        acc, _ = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=theta)
+        med.append(np.median(_rel_err(acc, acc_ref)))
+    # monopole errors fall like theta^2 or faster: measured ratios 2.6-2.8 (0.7 -> 0.5) and
+    # 6 to 1e12 (0.5 -> 0.3; at N = 2000 theta = 0.3 opens nearly every node of a uniform set)
+    assert med[1] < 0.5 * med[0] and med[2] < 0.5 * med[1]
+    # theta = 0 opens every node: the same pairs as ewald_direct (same spline, same table),
+    # summed in another order (measured 2e-14 relative, p99)
+    acc, pot = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=0.0)
+    assert np.percentile(_rel_err(acc, acc_ref), 99) < 1e-12
+    np.testing.assert_allclose(pot, pot_ref, rtol=0, atol=1e-12 * np.abs(pot_ref).max())
+
+
+def test_tree_ewald_lattice():
+    pos = _lattice(8)
+    n = pos.shape[0]
+    m = np.full(n, 1.0 / n)
+    unit = m[0] / (L / 8) ** 2  # one neighbour's force
+    for theta in (0.5, 0.7):
+        acc, pot = periodic_accelerations(pos, m, 0.0, L, method="tree_ewald", theta=theta)
+        # every node is a cube of lattice sites: its quadrupole is isotropic and its odd
+        # moments vanish, so the monopole's error is of hexadecapole order and cancels by
+        # the lattice's symmetry; lattice separations fall on table points (exact
+        # interpolation). Measured 1e-11 G m / a^2; 1e-10 as for ewald_direct. (Without the
+        # L/4 node-size rule theta = 0.7 gave 2e-2 here.)
+        assert np.abs(acc).max() < 1e-10 * unit
+        # Madelung: EWALD_PSI0 G m / a at every site (measured 5e-12 relative)
+        np.testing.assert_allclose(pot, EWALD_PSI0 * m[0] * 8 / L, rtol=1e-9)
+
+
+def test_tree_ewald_active_subset(te_config):
+    _, pos, m, eps, _, _ = te_config
+    idx = np.random.default_rng(4).choice(pos.shape[0], 300, replace=False)
+    acc, pot = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=0.5)
+    # one walk per target, the same with or without the others: the same sums (measured
+    # identical; 1e-12 leaves room for another vectorisation of the loop)
+    acc_a, pot_a = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=0.5,
+                                          active=idx)
+    np.testing.assert_allclose(acc_a, acc[idx], rtol=0, atol=1e-12 * np.abs(acc).max())
+    np.testing.assert_allclose(pot_a, pot[idx], rtol=0, atol=1e-12 * np.abs(pot).max())
+    mask = np.zeros(pos.shape[0], bool)
+    mask[idx] = True
+    acc_m, _ = periodic_accelerations(pos, m, eps, L, method="tree_ewald", theta=0.5,
+                                      active=mask)
+    np.testing.assert_allclose(acc_m, acc[np.sort(idx)], rtol=0,
+                               atol=1e-12 * np.abs(acc).max())
+
+
+def test_tree_ewald_ignores_mesh_options_and_checks_input():
+    pos = np.random.default_rng(3).uniform(0, L, size=(64, 3))
+    m = np.full(64, 1.0 / 64)
+    # pm_grid 8 would put TreePM's cutoff beyond L/2; the tree+Ewald method has no cutoff
+    acc8, _ = periodic_accelerations(pos, m, 0.01, L, method="tree_ewald", pm_grid=8)
+    acc, _ = periodic_accelerations(pos, m, 0.01, L, method="tree_ewald")
+    np.testing.assert_array_equal(acc8, acc)
+    with pytest.raises(ValueError, match="theta"):
+        periodic_accelerations(pos, m, 0.01, L, method="tree_ewald", theta=-0.1)
+    with pytest.raises(ValueError, match="same position"):
+        periodic_accelerations(np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5]]), [1.0, 1.0], 0.0,
+                               L, method="tree_ewald", theta=0.0)

@@ -289,9 +289,10 @@ GRAVITY = {
                  "density removed; particles live in [0, L)^3. Default: hydro.box when that is "
                  "a cube, else open boundaries.", rules=(_gt(0),)),
     "periodic_method": Param("str", "treepm", None, "Periodic gravity: TreePM (GADGET-2: "
-                             "mesh long range, tree short range) or direct summation with "
-                             "the Ewald correction (O(N^2), the reference).",
-                             choices=("treepm", "ewald")),
+                             "mesh long range, tree short range), the tree with the Ewald "
+                             "correction of every node (GADGET-2 without PMGRID), or direct "
+                             "summation with the Ewald correction (O(N^2), the reference).",
+                             choices=("treepm", "tree_ewald", "ewald")),
     "pm_grid": Param("int", None, None, "TreePM mesh cells per side (GADGET's PMGRID). "
                      "Default: the power of two at or above N^(1/3).", rules=(_ge(8),)),
     "asmth": Param("float", 1.25, None, "TreePM split scale r_s in mesh cells (GADGET's "

@@ -17,6 +17,7 @@ for the force callable. See docs/integrator.md.
 
 from __future__ import annotations
 
+import logging
 import math
 import numbers
 from typing import Callable
@@ -36,6 +37,8 @@ from .timestep import (
 __all__ = ["BlockLeapfrog", "kick", "drift", "ForcesFn"]
 
 ForcesFn = Callable[[np.ndarray, np.ndarray, np.ndarray, float], tuple]
+
+log = logging.getLogger("treesph")
 
 # The tick counter is rebased (shifted to 0 at a full synchronisation) before it can approach
 # 2^63; a full synchronisation happens at least every 2^MAX_BINS_LIMIT ticks.
@@ -303,6 +306,8 @@ class BlockLeapfrog:
             raise ValueError("BlockLeapfrog: a clock (comoving integration) needs timestep_fn")
         self._clock = clock
         self.n_woken = 0  # steps cut short by the limiter's wake-up (diagnostic)
+        #: fixed mode: particle steps taken longer than their criterion asked (diagnostic)
+        self.n_overstepped = 0
         self._timestep_fn = timestep_fn
         self._callbacks: list = []
         if callback is not None:
@@ -699,6 +704,7 @@ class BlockLeapfrog:
         else:
             want = np.full(idx.shape[0], self._ticks_base, dtype=np.int64)
             align = False
+            self._check_fixed_step(idx)
         limit = None
         if self._limiter is not None and self.mode == "block":
             steps = self._ti_end - self._ti_begin
@@ -726,6 +732,31 @@ class BlockLeapfrog:
         self._pending = np.empty(0, dtype=np.int64)
         if limit is not None:
             self._wake(limit, idx)
+
+    def _check_fixed_step(self, idx):
+        """Fixed mode takes dt_fixed whatever the criteria say: count and report (a warning on
+        the first step where it happens and every 1000 steps after) the particles whose
+        criterion asks for less, instead of ignoring them silently."""
+        if self._timestep_fn is not None:
+            dt = np.asarray(self._timestep_fn(self.particles.pos, self.particles.vel,
+                                              self._acc[idx], idx, self.time), dtype=np.float64)
+        else:
+            dt = np.empty(idx.shape[0])
+            gravity_dt_kernel(self._acc, idx, self._eps, self.eta, dt)
+        short = dt < self.dt_fixed * (1.0 - 1e-12)
+        k = int(np.count_nonzero(short))
+        if not k:
+            return
+        first = self.n_overstepped == 0
+        self.n_overstepped += k
+        if first or self.n_steps % 1000 == 0:
+            j = int(np.argmin(dt))
+            i = int(idx[j])
+            log.warning("fixed timestep %.6g is longer than the criteria allow for %d "
+                        "particle(s) at t = %.10g (shortest wish %.3g, particle index %d, id "
+                        "%d): results there are under-resolved; use timestepping.mode = "
+                        "\"block\" or a smaller dt_fixed", self.dt_fixed, k, self.time,
+                        float(dt[j]), i, int(self.particles.ids[i]))
 
     def _wake(self, limit, opened):
         """Cut steps under way (not those just opened) to end at the next multiple of their

@@ -222,9 +222,9 @@ class SelfGravity(ForceModule):
         self.eta = float(eta)
         if box is not None and not (math.isfinite(box) and box > 0):
             raise ValueError(f"SelfGravity: box must be a finite side length > 0, got {box!r}")
-        if periodic_method not in ("treepm", "ewald"):
-            raise ValueError(f"SelfGravity: periodic_method must be 'treepm' or 'ewald', got "
-                             f"{periodic_method!r}")
+        if periodic_method not in ("treepm", "tree_ewald", "ewald"):
+            raise ValueError(f"SelfGravity: periodic_method must be 'treepm', 'tree_ewald' or "
+                             f"'ewald', got {periodic_method!r}")
         self.box = None if box is None else float(box)
         if self.box is not None and (kernel != "spline" or criterion != "geometric"
                                      or method != "tree"):
@@ -307,8 +307,8 @@ class SelfGravity(ForceModule):
     def describe(self) -> str:
         soft = f"{self.kernel} softening"
         if self.box is not None:
-            how = ("TreePM" if self.periodic_method == "treepm" else
-                   "direct summation with the Ewald correction")
+            how = {"treepm": "TreePM", "tree_ewald": "tree with the Ewald correction",
+                   "ewald": "direct summation with the Ewald correction"}[self.periodic_method]
             mesh = (f", mesh {self.pm_grid if self.pm_grid else 'auto'}^3, ASMTH = "
                     f"{self.asmth:g}, RCUT = {self.rcut:g}, theta = {self.theta:g}"
                     if self.periodic_method == "treepm" else "")

@@ -48,7 +48,10 @@ def alpha_ss(alpha_av, h, H):
     2018, eq. 124) with h_M Monaghan's smoothing length, half our support h: so
     alpha_SS = alpha_AV h / (20 H), h the support radius, H the disc scale height. Our
     Pi_ij = -(alpha/2) (c_i + c_j) w_ij / rho_ij equals Phantom's q_a / rho_a^2 + q_b / rho_b^2
-    with v_sig = alpha c_s (beta's term is zero for the shear). Arrays broadcast.
+    with v_sig = alpha c_s. This is the linear (c_s) part only: the -3 w_ij of v_sig on
+    approaching pairs, which shear has as many of as receding ones, adds a viscosity of order
+    alpha_AV (h / H)^2 more (the ring test measures 1.6-1.75 times this prediction at h/H ~
+    1.2-2.9: docs/disc.md). Arrays broadcast.
     """
     return np.asarray(alpha_av) * np.asarray(h) / (20.0 * np.asarray(H))
 

@@ -215,14 +215,14 @@ def _build(name, n, R_lo, R_hi, sigma_fn, dlnsigma_fn, M_gas, *, M, softening, c
         X = (np.arange(n) + 0.5) / n
         phi = 2.0 * math.pi * np.mod(np.arange(n) * _GOLDEN + rng.random(), 1.0)
     R = _invert_cumulative(Rg, dm, cum, X * cum[-1])
-    kw = dict(cs0=cs0, R0=R0, q=q, M=M, softening=softening, G=G)
+    kw = {"cs0": cs0, "R0": R0, "q": q, "M": M, "softening": softening, "G": G}
     s = np.sqrt(R * R + softening * softening)
     H = disc_scale_height(R, **kw)
     eps_h = H / s
     u = _sample_heights(eps_h, rng)
     z = u * H
     cs = disc_sound_speed(R, cs0, R0, q)
-    I = H * _profile_integral_over_H(eps_h)
+    col = H * _profile_integral_over_H(eps_h)  # I(R): rho_mid = Sigma / I
     fu = _f(u, eps_h)
     vphi2 = G * M * R * R / s ** 3 + cs * cs * (dlnsigma_fn(R) - _dlnI_dlnR(R, **kw) - 2.0 * q
                                                 - 2.0 * q * fu)
@@ -236,7 +236,7 @@ def _build(name, n, R_lo, R_hi, sigma_fn, dlnsigma_fn, M_gas, *, M, softening, c
     pos = np.stack([R * c, R * sn, z], axis=1)
     vel = np.stack([-vphi * sn, vphi * c, np.zeros(n)], axis=1)
     m = M_gas / n
-    rho = norm * sigma_fn(R) / I * np.exp(-fu)
+    rho = norm * sigma_fn(R) / col * np.exp(-fu)
     return Particles(pos=pos, vel=vel, mass=np.full(n, m), ptype=np.zeros(n, dtype=np.int8),
                      softening=0.0, u=cs * cs / (2.0 / 3.0), rho=rho,
                      h=support_radius(m, rho, ngb))

@@ -3,7 +3,9 @@
 - :func:`periodic_accelerations` — accelerations and potentials of N particles in a periodic
   cube: ``method="treepm"`` (default; Springel 2005, section 3.3: PM long range + octree short
   range), ``"ewald"`` (direct summation with the Ewald correction: the reference, O(N^2)),
-  ``"pm"`` (the mesh's long-range part only, for tests);
+  ``"tree_ewald"`` (GADGET-2's periodic mode without PM: a Barnes-Hut walk over nearest
+  images plus the tabulated Ewald correction of each node), ``"pm"`` (the mesh's long-range
+  part only, for tests);
 - :func:`ewald_direct` — the Ewald reference, with ``targets`` for a subset and ``exact``;
 - :func:`ewald_field` / :func:`ewald_correction` — the periodic field of one point mass;
 - :func:`wrap_positions` — positions into [0, L)^3.
@@ -38,13 +40,14 @@ from ._checks import (
 from .ewald import EWALD_PSI0, ewald_correction, ewald_direct, ewald_field
 from .pm import pm_accelerations
 from .short_range import pack_nodes, scratch_lists, split_polynomials, walk_short_range
+from .tree_ewald import _tree_ewald
 
 __all__ = ["periodic_accelerations", "ewald_direct", "ewald_field", "ewald_correction",
            "wrap_positions", "default_pm_grid", "TreePMStats", "EWALD_PSI0", "ASMTH", "RCUT"]
 
 ASMTH = 1.25  #: GADGET-2's ASMTH: r_s = ASMTH * L / N_mesh
 RCUT = 4.5  #: GADGET-2's RCUT: the tree ignores nodes beyond RCUT * r_s
-_METHODS = ("treepm", "ewald", "pm")
+_METHODS = ("treepm", "ewald", "tree_ewald", "pm")
 
 
 @dataclass
@@ -106,7 +109,7 @@ def _check_options(method, G, theta, pm_grid, asmth, rcut, leaf_size, n, L):
         raise ValueError(f"pm_grid: must be an integer in 8..4096, got {pm_grid!r}")
     pm_grid = int(pm_grid)
     r_s = asmth * L / pm_grid
-    if method != "pm" and rcut * r_s > 0.5 * L:
+    if method not in ("pm", "tree_ewald") and rcut * r_s > 0.5 * L:
         raise ValueError(
             f"pm_grid: the short-range cutoff rcut * asmth * L / pm_grid = {rcut * r_s:.6g} "
             f"exceeds half the box ({0.5 * L:.6g}), which nearest images cannot represent; "
@@ -124,7 +127,10 @@ def periodic_accelerations(pos, mass, softening, box, *, G: float = 1.0,
     ``method="treepm"``: PM mesh (``pm_grid``^3, default :func:`default_pm_grid`) for the long
     range, split at r_s = asmth L / pm_grid, plus the octree for the short range (nodes beyond
     rcut r_s skipped, Barnes-Hut opening angle ``theta``, monopoles). ``"ewald"``: direct
-    summation with the tabulated Ewald correction (O(N^2), the reference). ``"pm"``: the
+    summation with the tabulated Ewald correction (O(N^2), the reference). ``"tree_ewald"``:
+    a Barnes-Hut walk (``theta``, monopoles, nearest images, no split or cutoff) plus the
+    Ewald correction of each accepted node and particle (:mod:`.tree_ewald`; ``pm_grid``,
+    ``asmth``, ``rcut``, ``group_size`` unused). ``"pm"``: the
     mesh's long-range part alone (its potential includes each particle's own smoothed
     long-range term).
 
@@ -154,6 +160,15 @@ def periodic_accelerations(pos, mass, softening, box, *, G: float = 1.0,
     if method == "ewald":
         return ewald_direct(pos, mass, L, G=G, softening=eps,
                             targets=None if active is None else idx)
+    if method == "tree_ewald":
+        acc, pot, _ = _tree_ewald(pos, mass, eps, L, idx, G=G, theta=theta,
+                                  leaf_size=leaf_size, all_targets=active is None)
+        if not (np.isfinite(acc).all() and np.isfinite(pot).all()):
+            i = int(np.argmin(np.isfinite(acc).all(axis=1) & np.isfinite(pot)))
+            raise ValueError(f"periodic gravity: non-finite force at particle index "
+                             f"{int(idx[i])}; particles at the same position need "
+                             f"softening > 0")
+        return acc, pot
     r_s = asmth * L / pm_grid
     soft = eps * SPLINE_SUPPORT_PER_EPS
     if method == "treepm" and soft.max() >= rcut * r_s:
