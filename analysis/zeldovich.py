@@ -138,7 +138,11 @@ def main(argv=None) -> int:
                  title="velocity")
     ax[1, 0].set(xlabel="x [Mpc/h]", ylabel="T [K]", title="temperature (adiabatic, exact)")
     ax[0, 0].legend(fontsize=8)
-    if last is not None:
+    if last is None:
+        ax[1, 1].axis("off")
+        ax[1, 1].text(0.5, 0.5, "no snapshot after the caustic (z < 1)", ha="center",
+                      transform=ax[1, 1].transAxes)
+    else:
         snap, g = _gas(last)
         a = float(snap.time)
         ax[1, 1].semilogy(g["pos"][:, 0] / 1000.0, T_of_u * g["u"], ".", ms=1, color="k")
