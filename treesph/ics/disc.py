@@ -54,6 +54,7 @@ import numpy as np
 from ..kernels import DEFAULT_NGB, kernel_id
 from ..particles import Particles
 from .hydro import support_radius
+from .._checks import positive as _positive, nonnegative as _nonnegative, real as _real
 
 __all__ = ["disc", "ring", "disc_sound_speed", "disc_scale_height", "vertical_profile_integral"]
 
@@ -69,27 +70,6 @@ _RING_PROFILES = ("gaussian", "green")
 
 # ---------------------------------------------------------------------------------------------
 # validation
-
-
-def _positive(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) <= 0.0:
-        raise ValueError(f"{name}: expected a finite number > 0, got {x!r}")
-    return float(x)
-
-
-def _nonnegative(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) < 0.0:
-        raise ValueError(f"{name}: expected a finite number >= 0, got {x!r}")
-    return float(x)
-
-
-def _real(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)):
-        raise ValueError(f"{name}: expected a finite number, got {x!r}")
-    return float(x)
 
 
 def _count(name: str, n) -> int:

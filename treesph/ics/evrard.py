@@ -42,6 +42,7 @@ import numpy as np
 from ..kernels import DEFAULT_NGB, kernel_id
 from ..particles import Particles
 from .hydro import lattice, support_radius
+from .._checks import positive as _positive, nonnegative as _nonnegative
 
 __all__ = ["EVRARD_SOFTENING_1472", "evrard", "evrard_mass_profile"]
 
@@ -53,20 +54,6 @@ _METHODS = ("random", "lattice")
 # M(<r) a staircase: its largest deviation from M (r/R)^2 on a 0.05 R grid was 0.027 at n = 1472
 # (Poisson sampling: ~0.013 rms), against 0.0035 from this centre (0.0004 at n = 50 000).
 _LATTICE_CENTRE = np.array([0.137, 0.291, 0.419])
-
-
-def _positive(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) <= 0.0:
-        raise ValueError(f"{name}: expected a finite number > 0, got {x!r}")
-    return float(x)
-
-
-def _nonnegative(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) < 0.0:
-        raise ValueError(f"{name}: expected a finite number >= 0, got {x!r}")
-    return float(x)
 
 
 def _count(name: str, n) -> int:

@@ -51,6 +51,7 @@ import numpy as np
 
 from ..kernels import DEFAULT_NGB, W, kernel_id
 from ..particles import Particles
+from .._checks import positive as _pos, nonnegative as _nonneg, real as _real
 
 __all__ = ["lattice", "lattice_cells", "SodLayout", "sod_layout", "sod_tube", "sedov_blast",
            "noh_sphere", "support_radius"]
@@ -73,27 +74,6 @@ def _int(name: str, n) -> int:
             or not float(n).is_integer() or n < 1:
         raise ValueError(f"{name}: expected an integer >= 1, got {n!r}")
     return int(n)
-
-
-def _pos(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) <= 0.0:
-        raise ValueError(f"{name}: expected a finite number > 0, got {x!r}")
-    return float(x)
-
-
-def _nonneg(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)) or float(x) < 0.0:
-        raise ValueError(f"{name}: expected a finite number >= 0, got {x!r}")
-    return float(x)
-
-
-def _real(name: str, x) -> float:
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real) \
-            or not math.isfinite(float(x)):
-        raise ValueError(f"{name}: expected a finite number, got {x!r}")
-    return float(x)
 
 
 def _gamma(name: str, g) -> float:
