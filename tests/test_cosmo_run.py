@@ -166,3 +166,35 @@ def test_uniform_gas_keeps_its_entropy_under_pure_expansion():
     d = p.pos - q
     d -= box * np.round(d / box)
     assert np.abs(d).max() < 1e-6 * box / n  # and the lattice stays at rest
+
+
+def test_comoving_sph_run_resumed_from_a_checkpoint_is_bitwise_identical(tmp_path):
+    """The 8^3 pancake with SPH and TreePM, stopped by request_stop and continued with
+    Simulation.from_checkpoint: the clock, the canonical velocities, the SPH state and the
+    Layzer-Irvine sum carry over (positions, velocities, entropies, diagnostics equal)."""
+    over = ["ics.params.n=8", "gravity.softening=266.7", "timestepping.t_end=0.05",
+            "output.times=[0.009900990099009901,0.03,0.05]",
+            "output.checkpoint_interval_s=0"]
+    ref = Simulation.from_config(load_config("problems/zeldovich.toml", over),
+                                 output_dir=tmp_path / "ref")
+    ref.run()
+    a = Simulation.from_config(load_config("problems/zeldovich.toml", over),
+                               output_dir=tmp_path / "a")
+
+    def stop(sim, integ):
+        if integ.n_steps >= 12:
+            sim.request_stop("test")
+    a.add_callback(stop)
+    from treesph.simulation import RunInterrupted
+
+    with pytest.raises(RunInterrupted) as info:
+        a.run()
+    assert 0.0099 < info.value.time < 0.05  # reported as a scale factor
+    b = Simulation.from_checkpoint(tmp_path / "a")
+    b.run()
+    for key in ("pos", "vel", "u", "rho", "h"):
+        assert getattr(ref.particles, key).tobytes() == getattr(b.particles, key).tobytes(), key
+    assert ref.modules[1].entropy.tobytes() == b.modules[1].entropy.tobytes()
+    rows_ref = [(r["time"], r["E_total"]) for r in ref.diagnostics]
+    rows_b = [(r["time"], r["E_total"]) for r in b.diagnostics]
+    assert rows_ref == rows_b
