@@ -213,11 +213,12 @@ class BlockLeapfrog:
 
     clock : optional object mapping the timeline variable T (the integrator's "time") to the
         drift and kick lengths, for comoving integration (Springel 2005, sec. 3.2 / GADGET-2's
-        drift and kick factors): ``clock.drift(T0, T1)`` (scalar, the integral of dt / a^2),
-        ``clock.kick(T0, T1)`` and ``clock.field_kick(T0, T1)`` (arrays, drift too: the integrals of
-        dt / a for the canonical momentum and of dt for the evolved fields). T0 > T1 gives the
-        negative integral. None (default): every length is the T interval itself. With a
-        clock, ``timestep_fn`` must return steps in T. See :class:`treesph.cosmology.Clock`.
+        drift and kick factors): ``clock.drift(T0, T1)``, ``clock.kick(T0, T1)`` and
+        ``clock.field_kick(T0, T1)`` (scalars or arrays) are the integrals of dt / a^2 (for
+        positions), dt / a (for the canonical momentum) and dt (for the evolved fields) from
+        T0 to T1; T0 > T1 gives the negative integral. None (default): every length is the T
+        interval itself. With a clock, ``timestep_fn`` must return steps in T. See
+        :class:`treesph.comoving.Clock`.
     restore : optional :meth:`state_dict` of an integrator built with the same settings
         (mode, dt_max, dt_fixed, max_bins, particle count, fields): the new integrator
         continues from it (restart from a checkpoint) instead of evaluating forces at
