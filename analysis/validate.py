@@ -607,6 +607,33 @@ def _external_case(name, args_by_mode):
     return case
 
 
+
+def _zeldovich_case(size, wd, fig):
+    import zeldovich
+
+    n, a_end = size["n"], size["a_end"]
+    ov = [f"ics.params.n={n}", f"gravity.softening={64000.0 / n / 30:.6g}",
+          f"timestepping.t_end={a_end}", f"output.times=[0.009900990099009901, {a_end}]",
+          "output.checkpoint_interval_s=0"]
+    out = wd / f"zeldovich_n{n}"
+    run = _timed("zeldovich.toml", ov, out)
+    res, _g, _ex = zeldovich.compare(run["snapshots"][-1], box=64000.0, n=n, a_caustic=0.5,
+                                     T_init=100.0, a_init=1.0 / 101.0, hubble0=0.1,
+                                     gamma=5.0 / 3.0)
+    if fig:
+        zeldovich.main([str(out), "--json", str(wd / f"zeldovich_n{n}.json"), "--png",
+                        str(fig)])
+    m = {"position error rms / spacing": res["x_rms_spacing"],
+         "position error max / spacing": res["x_max_spacing"],
+         "velocity error rms / amplitude": res["v_rms_rel"],
+         "median |drho / rho|": res["rho_median_abs_rel"],
+         "median |du / u|": res.get("u_median_abs_rel", math.nan)}
+    od = f"output/zeldovich_n{n}"
+    return {**_stats(run), "metrics": m, "checks": [],
+            "commands": [_cmd("zeldovich.toml", ov, od),
+                         f"python analysis/zeldovich.py {od}"]}
+
+
 class _Skip(Exception):
     """A problem that cannot run in this mode (reported as skipped, not failed)."""
 
@@ -728,6 +755,19 @@ PROBLEMS = [
             headline=("max |l1_predicted_nu|", "nu_fit_factor"),
             notes=("--full runs 10 000 particles to t = 12; problems/ring.toml's own run "
                    "(20 000 to t = 30, ~10 min) is analysis/ring.py's.",)),
+    Problem("zeldovich", "Zel'dovich pancake (comoving, EdS, TreePM + SPH)",
+            "the exact Zel'dovich solution before the caustic (treesph.exact.zeldovich)",
+            _zeldovich_case,
+            _sizes({"n": 8, "a_end": 0.05}, {"n": 16, "a_end": 0.4}, {"n": 32, "a_end": 0.4}),
+            study=[{"n": 8, "a_end": 0.4}, {"n": 16, "a_end": 0.4}, {"n": 32, "a_end": 0.4}],
+            study_axis="gas particles per side n",
+            study_errors=("position error rms / spacing", "velocity error rms / amplitude",
+                          "median |drho / rho|"),
+            scripts=("zeldovich.py",),
+            notes=("Runs stop at z = 1.5 (before the caustic at z = 1); the post-caustic "
+                   "shocks and the 64^3 run are docs/cosmology.md's. Position errors are in "
+                   "units of the spacing, which halves from one size to the next: in absolute "
+                   "terms they fall (docs/cosmology.md).",)),
 ]
 
 BY_NAME = {p.name: p for p in PROBLEMS}
