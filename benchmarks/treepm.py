@@ -235,8 +235,8 @@ def write_report(rows, extra, cmd):
          "periodic mode without PM (Barnes-Hut monopoles over nearest images, no cutoff, plus "
          "the tabulated Ewald correction of every accepted node and particle), made by the "
          "`--tree-ewald` command in the notes, beside a `TreePM (rerun)` row at the default "
-         "settings timed in the same run. Not run at 128^3: scaled as N log N from 64^3 it "
-         "would take ~5 CPU minutes per evaluation."),
+         "settings timed in the same run: at 64^3 (random and Plummer, theta 0.5 and 0.7) and "
+         "at 128^3 (random, theta 0.5), each size by its own `--tree-ewald` command."),
         "",
         "![error vs time](../figures/treepm.png)",
         "",
@@ -319,8 +319,11 @@ def main():
         rows = [r for r in old if not ((r["dist"], r["n"]) in done and r["method"] in
                                        ("tree+Ewald", "TreePM (rerun)"))] + new
         cmd = ("python benchmarks/treepm.py " + " ".join(sys.argv[1:])).strip()
-        data["tree+Ewald command"] = (f"{cmd} (wall {time.perf_counter() - t0:.0f} s; "
-                                      f"{numba.get_num_threads()} threads)")
+        entry = f"{cmd} (wall {time.perf_counter() - t0:.0f} s; {numba.get_num_threads()} threads)"
+        prev = data.get("tree+Ewald command")
+        # one line per size run, the latest of each command kept
+        lines = [ln for ln in (prev.split("; then ") if prev else []) if not ln.startswith(cmd)]
+        data["tree+Ewald command"] = "; then ".join(lines + [entry])
         if not args.no_write:
             write_report(rows, data, data.get("command", "python benchmarks/treepm.py"))
             print("merged into docs/benchmarks/treepm.md, docs/figures/treepm.png and .json")
