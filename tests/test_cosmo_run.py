@@ -198,3 +198,39 @@ def test_comoving_sph_run_resumed_from_a_checkpoint_is_bitwise_identical(tmp_pat
     rows_ref = [(r["time"], r["E_total"]) for r in ref.diagnostics]
     rows_b = [(r["time"], r["E_total"]) for r in b.diagnostics]
     assert rows_ref == rows_b
+
+
+def _pancake_gas_heating(tmp_path, switch):
+    """Max over the gas of u / u_adiabatic - 1 on the 8^3 pancake at z = 2 (before the
+    caustic: the exact gas is adiabatic, T ~ a^-2 (rho / rho_mean)^(2/3))."""
+    cfg = load_config("problems/zeldovich.toml", [
+        "ics.params.n=8", "gravity.softening=266.7", "gravity.pm_grid=64",
+        f"hydro.viscosity_switch={switch}", "timestepping.t_end=0.3333333333333333",
+        "output.times=[0.009900990099009901,0.3333333333333333]",
+        "output.checkpoint_interval_s=0"])
+    summary = Simulation.from_config(cfg, output_dir=tmp_path / switch).run()
+    from treesph.io import read_snapshot
+
+    snap = read_snapshot(summary.snapshots[-1])
+    g = snap.gas
+    x = np.asarray(g.raw("Coordinates"))[:, 0]
+    u = np.asarray(g.raw("InternalEnergy"))
+    u0 = np.asarray(read_snapshot(summary.snapshots[0]).gas.raw("InternalEnergy"))
+    ex = zeldovich_pancake(x, 1 / 3, box=64000.0, a_caustic=0.5, hubble0=H0,
+                           coordinate="eulerian")
+    # the ICs' u is that of the uniform entropy at a_i: u = u_i (a_i / a)^2 (rho/rho_mean)^(2/3)
+    u_ad = np.median(u0) * (3 / 101) ** 2 * ex.density_ratio ** (2 / 3)
+    return float(np.max(u / u_ad - 1.0))
+
+
+def test_cullen_dehnen_keeps_the_cold_converging_gas_adiabatic(tmp_path):
+    """Comoving SPH with the Cullen & Dehnen switch (physical div v including the Hubble flow,
+    its time derivative in cosmic time): the gas falling onto the pancake stays on its adiabat
+    until the caustic, where the Balsara switch (inactive in pure compression) heats it."""
+    cd = _pancake_gas_heating(tmp_path, "cullen_dehnen")
+    bal = _pancake_gas_heating(tmp_path, "balsara")
+    # measured on 8^3 at z = 2: Cullen & Dehnen 0.096 above the adiabat at most (the SPH
+    # density of the central sheets differs from the exact one), Balsara 3.8e6 (T ~ 1e5 K
+    # instead of ~0.1 K); bounds 0.3 and 1e3
+    assert cd < 0.3, cd
+    assert bal > 1e3, bal

@@ -246,8 +246,6 @@ class SPH(ForceModule):
         """What the comoving form supports (docs/cosmology.md)."""
         for bad, what in ((not self.eos.evolves_entropy, f"hydro.eos = {self.eos.kind!r} "
                            "(only the adiabatic EOS)"),
-                          (self.switch == "cullen_dehnen", "hydro.viscosity_switch = "
-                           "'cullen_dehnen'"),
                           (self.alpha_u > 0, "hydro.conductivity > 0")):
             if bad:
                 raise ValueError(f"hydro: {what} is not available in comoving runs "
@@ -330,9 +328,20 @@ class SPH(ForceModule):
 
         self._count(gt.caller_order(status_t)[ga])
         divv_new = sel(divv_t)
-        dt_d = t - self._t_last[ga]
-        ddivv = np.where(dt_d > 0, (divv_new - self._divv[ga]) / np.where(dt_d > 0, dt_d, 1.0),
-                         0.0)
+        if state.comoving and self.switch == "cullen_dehnen":
+            # the switch's physical quantities: div v = div_x p / a^2 + 3 H, times in cosmic
+            # time (the canonical momentum's divergence alone ignores the Hubble flow)
+            t_old = self._t_last[ga]
+            a_old = np.exp(t_old)
+            H_old = np.asarray(self.comoving.cosmo.hubble(a_old), dtype=np.float64)
+            dv_old = self._divv[ga] / a_old ** 2 + 3.0 * H_old
+            dv_new = divv_new / state.a ** 2 + 3.0 * state.hubble
+            dt_d = self.comoving.field_kick(t_old, np.full(ga.shape[0], t))
+            ddivv = np.where(dt_d > 0, (dv_new - dv_old) / np.where(dt_d > 0, dt_d, 1.0), 0.0)
+        else:
+            dt_d = t - self._t_last[ga]
+            ddivv = np.where(dt_d > 0, (divv_new - self._divv[ga])
+                             / np.where(dt_d > 0, dt_d, 1.0), 0.0)
         self._rho[ga] = sel(rho_t)
         self._h[ga] = h_new[ga]
         self._omega[ga] = sel(omega_t)
@@ -351,7 +360,15 @@ class SPH(ForceModule):
         else:
             bal = np.ones(ng)
         if self.switch == "cullen_dehnen":
-            self._cullen_dehnen(ga, ddivv, dt_d, cs[ga])
+            if state.comoving:
+                a, gm = state.a, self.eos.gamma
+                cfac = a ** (-1.5 * (gm - 1.0))  # comoving -> physical sound speeds
+                self._cullen_dehnen(ga, ddivv, dt_d, cs[ga] * cfac,
+                                    divv=self._divv[ga] / a ** 2 + 3.0 * state.hubble,
+                                    curl=self._curl[ga] / a ** 2, h=a * self._h[ga],
+                                    vsig=self._vsig_cd[ga] * cfac)
+            else:
+                self._cullen_dehnen(ga, ddivv, dt_d, cs[ga])
         u_gas = None
         if self.alpha_u > 0:
             u_gas = (self.eos.u_from_entropy(A_gas, rho_pred) if A_gas is not None
@@ -387,7 +404,7 @@ class SPH(ForceModule):
             return acc, pot, {"entropy": dA}
         return acc, pot, {}
 
-    def _cullen_dehnen(self, ga, ddivv, dt, cs):
+    def _cullen_dehnen(self, ga, ddivv, dt, cs, *, divv=None, curl=None, h=None, vsig=None):
         """Cullen & Dehnen (2010) alpha of the active gas ga (their eq. 13-16).
 
         A_i = xi_i max(-d(div v)/dt, 0) where div v < 0 (else 0), with d(div v)/dt from the
@@ -397,16 +414,18 @@ class SPH(ForceModule):
         alpha_loc = alpha_max A h^2 / (A h^2 + v_sig^2) (h the support, v_sig their eq. 14:
         max_j (c_i + c_j)/2 - min(w_ij, 0) from the last force evaluation); alpha jumps up to
         alpha_loc, and otherwise decays towards it as exp(-dt / tau), tau = h / (2 l v_sig),
-        l = 0.1 (Phantom's decay constant with h = 2 h_Phantom).
+        l = 0.1 (Phantom's decay constant with h = 2 h_Phantom). ``divv``, ``curl``, ``h``,
+        ``vsig`` (of ga) replace the stored ones: a comoving run passes physical values.
         """
-        dv = self._divv[ga]
-        cu = self._curl[ga]
+        dv = self._divv[ga] if divv is None else divv
+        cu = self._curl[ga] if curl is None else curl
         num = 4.0 * dv * dv
         den = num + cu * cu
         xi = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
         A = np.where(dv < 0, xi * np.maximum(-ddivv, 0.0), 0.0)  # converging flow only
-        h = self._h[ga]
-        vs = np.where(self._vsig_cd[ga] > 0, self._vsig_cd[ga], cs)
+        h = self._h[ga] if h is None else h
+        vcd = self._vsig_cd[ga] if vsig is None else vsig
+        vs = np.where(vcd > 0, vcd, cs)
         Ah2 = A * h * h
         loc = self.alpha * Ah2 / (Ah2 + vs * vs)
         loc = np.maximum(loc, self.alpha_min)
