@@ -40,9 +40,9 @@ def test_uniform_lattice_stays_at_rest_under_expansion():
     p = Particles(pos=q.copy(), vel=np.zeros_like(q), mass=np.full(n ** 3, m),
                   softening=np.full(n ** 3, box / n / 30))
     _run(p, cosmo, box, 0.05, 0.5)
-    # a perfect lattice feels no force; the TreePM error on it is ~1e-7 of the force a unit
-    # displacement would give, so after a factor 10 in a the drift is round-off: < 1e-6 of the
-    # spacing (measured 2e-9)
+    # a perfect lattice commensurate with the mesh feels no force; TreePM's residual on it
+    # (~5e-7 G m / spacing^2) drifts it by 1.6e-7 of a spacing over a factor 10 in a
+    # (measured); bound 1e-6
     d = p.pos - q
     d -= box * np.round(d / box)
     assert np.abs(d).max() < 1e-6 * box / n
@@ -73,9 +73,9 @@ def test_single_mode_grows_with_the_linear_growth_factor_in_lcdm():
     d -= box * np.round(d / box)
     amp = 2 * np.mean(d * np.sin(k * q[:, 0])) * k  # projection on the mode
     want = A * cosmo.growth_factor(a1) / D0
-    # 1e-2: mesh force of a k = 2 pi / L mode on an 8^3 mesh after deconvolution and the
-    # second-order leapfrog in ln a (measured 2.3e-3); D itself would be off by 20 % for
-    # EdS growth, so a wrong background cannot pass
+    # 1e-2: TreePM's force on the 8^3 near-lattice (its error there is a per-cent of the
+    # small net force) and the second-order leapfrog in ln a (measured 7.4e-3); EdS growth
+    # would be off by 22 %, so a wrong background cannot pass
     assert abs(amp / want - 1) < 1e-2, (amp, want)
     assert abs(cosmo.growth_factor(a1) / D0 - a1 / a0) > 0.15 * a1 / a0
 
