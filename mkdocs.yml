@@ -17,6 +17,8 @@ nav:
       - Cosmology: cosmology.md
       - Periodic gravity: periodic_gravity.md
       - Accretion discs: disc.md
+      - Sink particles: sinks.md
+      - Adaptive softening: adaptive_softening.md
       - Relaxed initial conditions: relaxation.md
   - Data:
       - Snapshots: snapshots.md
@@ -60,3 +62,4 @@ nav:
       - treesph.comoving: api/treesph.comoving.md
       - treesph.power_spectrum: api/treesph.power_spectrum.md
       - treesph.periodic: api/treesph.periodic.md
+      - treesph.sinks: api/treesph.sinks.md

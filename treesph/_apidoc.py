@@ -19,7 +19,7 @@ MODULES = (
     "treesph.ics", "treesph.exact", "treesph.io", "treesph.render", "treesph.track",
     "treesph.units", "treesph.config", "treesph.nbody", "treesph.plots", "treesph.profiles",
     "treesph.movie", "treesph.cosmology", "treesph.comoving", "treesph.power_spectrum",
-    "treesph.periodic",
+    "treesph.periodic", "treesph.sinks",
 )
 
 

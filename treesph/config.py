@@ -282,6 +282,11 @@ GRAVITY = {
                                rules=(Rule(lambda v, c: v is None or (len(v) == 6 and
                                                                      min(v) >= 0),
                                            "six values >= 0"),)),
+    "adaptive_softening": Param("bool", False, None, "Gas softening at the SPH h (eps = h / "
+                                "2.8, spline support h) with the mean pair rule and Price & "
+                                "Monaghan's (2007) correction force, so energy is conserved; "
+                                "other types keep their fixed softening. Needs hydro; open "
+                                "boundaries. See docs/adaptive_softening.md."),
     "leaf_size": Param("int", 16, None, "Most particles in a tree leaf (bucket).",
                        rules=(_ge(1),)),
     "box": Param("float", None, "length", "Periodic cubic box side L for gravity (GADGET's "
@@ -321,6 +326,31 @@ COSMOLOGY = {
     "H0": Param("float", None, None, "Hubble constant in code units (inverse code time). "
                 "Default: 100 km/s/Mpc in the units of the units section (lengths in h^-1); "
                 "give it for a dimensionless run.", rules=(_gt(0),)),
+}
+
+SINKS = {
+    "enabled": Param("bool", False, None, "Sink particles: the particles of type 5 in the "
+                     "initial conditions become accreting point masses (treesph.sinks; "
+                     "docs/sinks.md). Their pairs with everything are summed directly; the "
+                     "self-gravity tree leaves them out."),
+    "accretion_radius": Param("list", [0.0], "length", "Accretion radius r_acc: one value, or "
+                              "one per sink in the order of the type-5 particles; 0: that "
+                              "sink does not accrete.", rules=(
+                                  Rule(lambda v, c: len(v) >= 1 and min(v) >= 0,
+                                       "one or more values >= 0"),)),
+    "softening": Param("list", [0.0], "length", "Plummer-equivalent softening eps of the "
+                       "sinks (spline, exactly Newtonian beyond 2.8 eps): one value or one per "
+                       "sink. 0 makes them unsoftened point masses.", rules=(
+                           Rule(lambda v, c: len(v) >= 1 and min(v) >= 0,
+                                "one or more values >= 0"),)),
+    "check_bound": Param("bool", True, None, "Accrete only gas that is bound to the sink, "
+                         "with less angular momentum than a circular orbit at r_acc, and most "
+                         "bound to it (Bate, Bonnell & Price 1995); false: every gas particle "
+                         "inside r_acc."),
+    "accrete": Param("bool", True, None, "false: the sinks never accrete (point masses that "
+                     "move)."),
+    "eta": Param("float", 0.025, None, "A particle's step is at most this fraction of its "
+                 "circular orbital period about the sinks.", rules=(_gt(0),)),
 }
 
 _HYDRO_ON = When(lambda c: c.sec["enabled"], "when enabled = true")
@@ -593,6 +623,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "gravity": GRAVITY,
     "hydro": HYDRO,
     "external": EXTERNAL,
+    "sinks": SINKS,
     "cosmology": COSMOLOGY,
     "timestepping": TIMESTEPPING,
     "output": OUTPUT,
@@ -610,6 +641,9 @@ SECTION_DOCS: dict[str, str] = {
     "external": "A fixed external potential acting on every particle (point mass, Hernquist, "
                 "NFW, isothermal, or a sum of them as [external.components.NAME] sub-tables); "
                 "its potential energy sum m Phi is in E_potential. See docs/external.md.",
+    "sinks": "Sink particles (type 5): point masses that accrete gas (Bate, Bonnell & Price "
+             "1995), taking its mass, momentum and angular momentum; sinks take the smallest "
+             "step of all. See docs/sinks.md.",
     "cosmology": "Comoving integration in an expanding background (GADGET-2's variables and "
                  "drift/kick factors; H(a) from Omega0, OmegaLambda and the curvature). See "
                  "docs/cosmology.md.",

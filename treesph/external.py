@@ -316,6 +316,9 @@ class ExternalPotential(ForceModule):
         """Nothing: the module has no run state (it is built from its parameters)."""
         return {}
 
+    def remove_particles(self, keep: np.ndarray) -> None:
+        """Nothing to drop: the module keeps no per-particle state."""
+
     def __add__(self, other):
         if not isinstance(other, ExternalPotential):
             return NotImplemented

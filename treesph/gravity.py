@@ -9,8 +9,11 @@ Public API (DESIGN.md "Contracts"):
 Softening: ``softening`` is the Plummer-equivalent eps (scalar or per particle).
 ``kernel="spline"`` is GADGET-2's spline with support h = 2.8 eps (exactly Newtonian for
 r >= h); ``kernel="plummer"`` is phi = -G m / sqrt(r^2 + eps^2). For unequal softenings a pair
-uses the larger of the two (GADGET-2's rule). ``pot`` is the specific potential at each
-particle without its self-interaction. Results are always in the caller's particle order.
+uses the larger of the two (GADGET-2's rule, ``pair_softening="max"``, the default), or with
+``pair_softening="mean"`` (spline only) the average of the two softened interactions,
+phi_ij = [phi(r, h_i) + phi(r, h_j)] / 2 (Price & Monaghan 2007, MNRAS 374, 1347; the form
+adaptive softening needs, docs/adaptive_softening.md). ``pot`` is the specific potential at
+each particle without its self-interaction. Results are always in the caller's particle order.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ __all__ = ["accelerations", "accelerations_at", "direct", "direct_at", "GravityS
 
 _KERNELS = {"spline": KERNEL_SPLINE, "plummer": KERNEL_PLUMMER}
 _CRITERIA = {"geometric": CRITERION_GEOMETRIC, "relative": CRITERION_RELATIVE}
+_PAIR_RULES = ("max", "mean")
 
 #: particles per walk group: 64 was fastest at equal theta for N = 1e5 and 1e6 among
 #: 32/64/128/256 (a walk costs ~25 ns per node visited, an interaction ~1 ns; docs/benchmarks)
@@ -103,6 +107,29 @@ def _check_options(G, kernel, theta=0.5, criterion="geometric", alpha=0.005):
         raise ValueError(f"alpha: must be finite and > 0, got {alpha!r}")
 
 
+def _check_pair_rule(pair_softening, kernel) -> bool:
+    """True for the averaged pair rule; the mean rule is defined for the spline only."""
+    if pair_softening not in _PAIR_RULES:
+        raise ValueError(f"pair_softening: expected one of {list(_PAIR_RULES)}, got "
+                         f"{pair_softening!r}")
+    if pair_softening == "mean" and kernel != "spline":
+        raise ValueError(f"pair_softening='mean' needs kernel='spline', got kernel={kernel!r}")
+    return pair_softening == "mean"
+
+
+def _run_direct_rule(targets, t_soft, self_idx, pos, mass, s_soft, kernel, G, mean):
+    """Direct summation with the max rule, or the mean rule as the average of two max-rule
+    sums in which one side's support is 0 (max(h_i, 0) = h_i), i.e.
+    [f(r, h_i) + f(r, h_j)] / 2 pair by pair, in float64."""
+    if not mean:
+        return run_direct(targets, t_soft, self_idx, pos, mass, s_soft, kernel, G)
+    a_i, p_i = run_direct(targets, t_soft, self_idx, pos, mass, np.zeros_like(s_soft),
+                          kernel, G)
+    a_j, p_j = run_direct(targets, np.zeros_like(t_soft), self_idx, pos, mass, s_soft,
+                          kernel, G)
+    return 0.5 * (a_i + a_j), 0.5 * (p_i + p_j)
+
+
 def _check_active(active, n: int) -> np.ndarray:
     if active is None:
         return np.arange(n, dtype=np.int64)
@@ -135,22 +162,26 @@ def _check_finite_result(acc, pot, soft):
 
 # ----------------------------------------------------------------------------------- direct
 
-def direct(pos, mass, softening, *, G: float = 1.0, kernel: str = "spline", active=None):
+def direct(pos, mass, softening, *, G: float = 1.0, kernel: str = "spline", active=None,
+           pair_softening: str = "max"):
     """Accelerations and potentials by direct summation over all pairs, O(N^2).
 
     Returns ``(acc (N, 3), pot (N,))``; see the module docstring for the conventions. With
     ``active`` (indices), only those particles' forces are computed (arrays of len(active)).
+    ``pair_softening``: "max" (GADGET-2) or "mean" (Price & Monaghan 2007; spline only).
     """
     pos = _check_positions("pos", pos)
     n = pos.shape[0]
     mass = _check_per_particle("mass", mass, n, positive=True)
     eps = _check_per_particle("softening", softening, n, positive=False)
     _check_options(G, kernel)
+    mean = _check_pair_rule(pair_softening, kernel)
     idx = _check_active(active, n)
     if idx.shape[0] == 0:
         return np.zeros((0, 3)), np.zeros(0)
     soft = _support(eps, kernel)
-    acc, pot = run_direct(pos[idx], soft[idx], idx, pos, mass, soft, _KERNELS[kernel], G)
+    acc, pot = _run_direct_rule(pos[idx], soft[idx], idx, pos, mass, soft, _KERNELS[kernel], G,
+                                mean)
     _check_finite_result(acc, pot, soft)
     return acc, pot
 
@@ -195,7 +226,7 @@ def _relative_aold(a_old, nt: int) -> np.ndarray:
 
 
 def _walk(tree: Octree, tx, ty, tz, tsoft, taold, tself, g_start, g_end, *, kernel, criterion,
-          G, theta, alpha, quadrupole):
+          G, theta, alpha, quadrupole, pair_mean=False):
     nt = tx.shape[0]
     if tree.n_particles >= 2**31:
         raise ValueError("gravity: more than 2^31 particles per process is not supported")
@@ -213,7 +244,7 @@ def _walk(tree: Octree, tx, ty, tz, tsoft, taold, tself, g_start, g_end, *, kern
             tree.x, tree.y, tree.z, tree.mass, tree.soft,
             _KERNELS[kernel], _CRITERIA[criterion], float(G), float(theta), float(alpha),
             bool(quadrupole), tree.box_side * 2.0**-20, 1.0 / float(tree.node_mass[0]),
-            nbuf, mbuf, pbuf, ibuf, ax, ay, az, pot, nni, npi,
+            bool(pair_mean), nbuf, mbuf, pbuf, ibuf, ax, ay, az, pot, nni, npi,
         )
     acc = np.stack([ax, ay, az], axis=1)
     bad = np.flatnonzero(~(np.isfinite(acc).all(axis=1) & np.isfinite(pot)))
@@ -222,8 +253,8 @@ def _walk(tree: Octree, tx, ty, tz, tsoft, taold, tself, g_start, g_end, *, kern
         # targets exactly, in float64, by direct summation
         tpos = np.stack([tx[bad], ty[bad], tz[bad]], axis=1)
         spos = np.stack([tree.x, tree.y, tree.z], axis=1)
-        acc[bad], pot[bad] = run_direct(tpos, tsoft[bad], tself[bad], spos, tree.mass,
-                                        tree.soft, _KERNELS[kernel], G)
+        acc[bad], pot[bad] = _run_direct_rule(tpos, tsoft[bad], tself[bad], spos, tree.mass,
+                                              tree.soft, _KERNELS[kernel], G, pair_mean)
     return acc, pot, nni, npi
 
 
@@ -245,7 +276,7 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
                   criterion: str = "geometric", alpha: float = 0.005, quadrupole: bool = True,
                   kernel: str = "spline", a_old=None, leaf_size: int = DEFAULT_LEAF_SIZE,
                   group_size: int = DEFAULT_GROUP_SIZE, active=None,
-                  return_stats: bool = False):
+                  return_stats: bool = False, pair_softening: str = "max"):
     """Tree accelerations and potentials of N particles on themselves.
 
     ``criterion="geometric"``: accept a node of side l at distance d if l/d < theta.
@@ -257,6 +288,11 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
     from all particles (block timesteps); the arrays returned then have len(active) rows and
     ``a_old`` is per active particle.
 
+    ``pair_softening``: "max" (GADGET-2's max(h_i, h_j), the default) or "mean", the average
+    [phi(r, h_i) + phi(r, h_j)] / 2 (Price & Monaghan 2007; spline only), symmetric in i, j and
+    the pair rule of adaptive softening (docs/adaptive_softening.md). Nodes are accepted under
+    the same test for both: only where the interaction is Newtonian for every particle in them.
+
     Returns ``(acc, pot)``, or ``(acc, pot, GravityStats)`` with ``return_stats=True``.
     """
     pos = _check_positions("pos", pos)
@@ -264,6 +300,7 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
     mass = _check_per_particle("mass", mass, n, positive=True)
     eps = _check_per_particle("softening", softening, n, positive=False)
     _check_options(G, kernel, theta, criterion, alpha)
+    mean = _check_pair_rule(pair_softening, kernel)
     idx = _check_active(active, n)
     na = idx.shape[0]
     if criterion == "relative" and a_old is None:
@@ -292,7 +329,7 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
         tree, tree.x[tidx], tree.y[tidx], tree.z[tidx], tree.soft[tidx],
         np.ascontiguousarray(tree.to_tree_order(taold) if active is None else taold[order]),
         tidx, g_start, g_end, kernel=kernel, criterion=criterion, G=G, theta=theta,
-        alpha=alpha, quadrupole=quadrupole)
+        alpha=alpha, quadrupole=quadrupole, pair_mean=mean)
     t2 = time.perf_counter()
     if active is None:
         order = tree.perm  # tree order -> the caller's particle order

@@ -311,6 +311,7 @@ class BlockLeapfrog:
         self.n_overstepped = 0
         self._timestep_fn = timestep_fn
         self._callbacks: list = []
+        self._open_hooks: list = []
         if callback is not None:
             for cb in (callback if isinstance(callback, (list, tuple)) else [callback]):
                 self.add_callback(cb)
@@ -418,10 +419,22 @@ class BlockLeapfrog:
 
     # ------------------------------------------------------------------ stepping
 
+    def add_open_hook(self, fn) -> None:
+        """Run ``fn(integrator, opened)`` right after particles ``opened`` (int64 indices)
+        open their new steps (after the first half kick, before the drift): positions are at
+        :attr:`time` and those particles' velocities half-kicked. A hook may merge and remove
+        particles there (sink accretion, :meth:`remove_particles`)."""
+        if not callable(fn):
+            raise ValueError(f"BlockLeapfrog.add_open_hook: {fn!r} is not callable")
+        self._open_hooks.append(fn)
+
     def step(self) -> int:
         """Advance to the next step end of the smallest active bin; returns the active count."""
         if self._pending.shape[0]:
+            opened = self._pending
             self._open()
+            for fn in self._open_hooks:
+                fn(self, opened)
         ti_next, m = _next_active(self._ti_end, self._active_buf)
         active = self._active_buf[:m].copy()
         if ti_next > self._ti:
@@ -487,6 +500,67 @@ class BlockLeapfrog:
                 self._stop = None
                 self._stop_label = None
         self._rebase(t_label)
+
+    @property
+    def closed(self) -> np.ndarray:
+        """Indices of the particles whose step has just ended (closed, pending the opening
+        of their next step): their positions and velocities are at :attr:`time` (a copy)."""
+        return np.array(self._pending, dtype=np.int64)
+
+    def remove_particles(self, keep: np.ndarray, fields=None) -> None:
+        """Drop the particles where ``keep`` is False from every per-particle array (sink
+        accretion). Only particles whose step has just closed (:attr:`closed`) or has just
+        opened at the current tick (in an open hook) may go. Call it after the particles
+        (``particles.remove(keep)``) and with ``fields`` the owners' new evolved-field arrays
+        ({name: (N_new,)}, the same names), since the owners reallocate them."""
+        keep = np.asarray(keep)
+        n_old = self._ti_begin.shape[0]
+        if keep.dtype != np.bool_ or keep.shape != (n_old,):
+            raise ValueError(f"BlockLeapfrog.remove_particles: keep must be a boolean mask of "
+                             f"shape ({n_old},)")
+        gone = np.flatnonzero(~keep)
+        pend = self._ti_begin == self._ti  # opened now (or synchronised and closed)
+        pend[self._pending] = True
+        if not pend[gone].all():
+            i = int(gone[np.argmin(pend[gone])])
+            raise ValueError(f"BlockLeapfrog.remove_particles: particle index {i} is mid-step; "
+                             f"only particles whose step has just closed can be removed")
+        n = int(keep.sum())
+        if self.particles.n != n:
+            raise ValueError(f"BlockLeapfrog.remove_particles: the particles hold "
+                             f"{self.particles.n}, the mask keeps {n}: remove them first")
+        if n < 1:
+            raise ValueError("BlockLeapfrog.remove_particles: no particle would be left")
+        new_index = np.cumsum(keep) - 1
+
+        def remap(idx):
+            idx = np.asarray(idx, dtype=np.int64)
+            return np.ascontiguousarray(new_index[idx[keep[idx]]])
+
+        self._ti_begin = np.ascontiguousarray(self._ti_begin[keep])
+        self._ti_end = np.ascontiguousarray(self._ti_end[keep])
+        self._bins = np.ascontiguousarray(self._bins[keep])
+        self._acc = np.ascontiguousarray(self._acc[keep])
+        self._pot = np.ascontiguousarray(self._pot[keep])
+        self._eps = np.ascontiguousarray(self._eps[keep])
+        self._vpred = np.empty((n, 3))
+        self._all = np.arange(n, dtype=np.int64)
+        self._active_buf = np.empty(n, dtype=np.int64)
+        self._pending = remap(self._pending)
+        self._last_active = remap(self._last_active)
+        fields = dict(fields or {})
+        if sorted(fields) != sorted(self._fields):
+            raise ValueError(f"BlockLeapfrog.remove_particles: fields {sorted(fields)} given, "
+                             f"{sorted(self._fields)} evolved")
+        for name in self._fields:
+            f = fields[name]
+            if not isinstance(f, np.ndarray) or f.dtype != np.float64 or f.shape != (n,) \
+                    or not f.flags.c_contiguous:
+                raise ValueError(f"BlockLeapfrog.remove_particles: field {name!r} must be a "
+                                 f"contiguous float64 array of shape ({n},)")
+            self._fields[name] = f
+            self._rates[name] = np.ascontiguousarray(self._rates[name][keep])
+            self._fpred[name] = np.empty(n)
 
     # ------------------------------------------------------------------ checkpoints
 

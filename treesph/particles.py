@@ -64,6 +64,8 @@ class Particles:
         self.pos = _as_f64("pos", pos, (n, 3))
         self.vel = _as_f64("vel", self.vel, (n, 3))
         self.mass = _as_f64("mass", np.broadcast_to(self.mass, (n,)), (n,))
+        if not self.mass.flags.writeable:  # broadcast_to gives a read-only view
+            self.mass = self.mass.copy()
         if n and np.any(self.mass <= 0):
             i = int(np.argmax(self.mass <= 0))
             raise ValueError(
@@ -102,6 +104,17 @@ class Particles:
             u=self.u.copy(), rho=self.rho.copy(), h=self.h.copy(),
             extra={k: np.copy(v) for k, v in self.extra.items()},
         )
+
+    def remove(self, keep: np.ndarray) -> None:
+        """Keep only the particles where the boolean mask ``keep`` (N,) is True, in place
+        (every array, ``extra`` included, is replaced by its kept rows, in the same order)."""
+        keep = np.asarray(keep)
+        if keep.dtype != np.bool_ or keep.shape != (self.n,):
+            raise ValueError(f"Particles.remove: keep must be a boolean mask of shape "
+                             f"({self.n},), got {keep.dtype} {keep.shape}")
+        for name in ("pos", "vel", "mass", "ids", "ptype", "softening", "u", "rho", "h"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+        self.extra = {k: np.ascontiguousarray(np.asarray(v)[keep]) for k, v in self.extra.items()}
 
     def kinetic_energy(self) -> float:
         return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", self.vel, self.vel)))

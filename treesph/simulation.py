@@ -124,8 +124,27 @@ class ForceModule:
         return None
 
     def energy(self, state: State) -> dict[str, float]:
-        """Energy contributions at a synchronised time: {"potential": ..., "thermal": ...}."""
+        """Energy contributions at a synchronised time: {"potential": ..., "thermal": ...,
+        "internal": ...} ("internal": energy held outside the particles, e.g. what sinks
+        swallowed; it counts in E_total only)."""
         return {}
+
+    def angular_momentum(self) -> np.ndarray | None:
+        """Angular momentum held outside the particles' orbits (sinks' spins), or None."""
+        return None
+
+    def snapshot_type_fields(self) -> dict:
+        """Extra datasets for particle types other than gas: {ptype: {name: array or
+        (array, (l, m, t) dimensions)}}, one row per particle of that type in particle
+        order."""
+        return {}
+
+    def remove_particles(self, keep: np.ndarray) -> None:
+        """Drop the particles where ``keep`` (N_old,) is False from this module's
+        per-particle state (sink accretion removes gas). Modules that hold per-particle state
+        override this; the default refuses, naming the module."""
+        raise NotImplementedError(f"{self.name}: this module cannot run with particles being "
+                                  f"removed (sink accretion)")
 
     def describe(self) -> str:
         return self.name
@@ -195,12 +214,14 @@ class SelfGravity(ForceModule):
     """
 
     name = "self-gravity"
+    state_exclude = ("_src", "_src_n")
 
     def __init__(self, *, method: str = "tree", G: float = 1.0, theta: float = 0.5,
                  criterion: str = "geometric", alpha: float = 0.005, quadrupole: bool = True,
                  kernel: str = "spline", leaf_size: int = _gravity.DEFAULT_LEAF_SIZE,
                  eta: float = 0.025, box: float | None = None, periodic_method: str = "treepm",
-                 pm_grid: int | None = None, asmth: float = 1.25, rcut: float = 4.5):
+                 pm_grid: int | None = None, asmth: float = 1.25, rcut: float = 4.5,
+                 adaptive_softening: bool = False):
         if method not in ("tree", "direct"):
             raise ValueError(f"SelfGravity: method must be 'tree' or 'direct', got {method!r}")
         if kernel not in ("spline", "plummer"):
@@ -233,17 +254,63 @@ class SelfGravity(ForceModule):
                              f"periodic_method = 'treepm' or 'ewald'); got kernel = {kernel!r}, "
                              f"criterion = {criterion!r}, method = {method!r}")
         self.periodic_method = periodic_method
+        self.adaptive_softening = bool(adaptive_softening)
+        if self.adaptive_softening and (self.box is not None or kernel != "spline"):
+            raise ValueError("gravity.adaptive_softening: needs the spline kernel and open "
+                             "boundaries (no gravity.box)")
+        #: the SPH module whose h sets the gas softening (adaptive softening; the Simulation
+        #: links it and puts SPH first, so that h is current when the tree is walked)
+        self.sph = None
         self.pm_grid = None if pm_grid is None else int(pm_grid)
         self.asmth = float(asmth)
         self.rcut = float(rcut)
         self._acc = None
         self._pot = None
         self._have_old = False
+        #: particle types the tree leaves out (set to (5,) when a Sinks module gives the
+        #: sinks' pairs by direct summation)
+        self.exclude_types: tuple[int, ...] = ()
+        self._src = None  # indices of the particles in the tree (None: all)
+
+    def _sources(self, p: Particles):
+        if not self.exclude_types:
+            return None
+        if self._src is None or self._src_n != p.n:
+            self._src = np.flatnonzero(~np.isin(p.ptype, self.exclude_types))
+            self._src_n = p.n
+        return self._src
+
+    def remove_particles(self, keep: np.ndarray) -> None:
+        self._acc = np.ascontiguousarray(self._acc[keep])
+        self._pot = np.ascontiguousarray(self._pot[keep])
+        self._src = None
+
+    def _adapt(self, p: Particles) -> None:
+        """Gas softening at h (Price & Monaghan 2007): eps = h / 2.8, the spline support h."""
+        from ._softening import SPLINE_SUPPORT_PER_EPS
+
+        sph = self.sph
+        p.softening[sph.gas] = sph.h_now / SPLINE_SUPPORT_PER_EPS
 
     def setup(self, particles: Particles, *, mode: str) -> None:
-        eps = particles.softening
+        if self.adaptive_softening:
+            if self.sph is None:
+                raise ValueError("gravity.adaptive_softening: needs hydro (the gas softening "
+                                 "follows the SPH h)")
+            if self.comoving is not None:
+                raise ValueError("gravity.adaptive_softening is not available in comoving "
+                                 "runs")
+            self._adapt(particles)
+        src = self._sources(particles)
+        if src is not None and self.box is not None:
+            raise ValueError("gravity: sink particles with periodic gravity (gravity.box) are "
+                             "not available")
+        eps = particles.softening if src is None else particles.softening[src]
         if mode == "block" and np.any(eps <= 0):
             i = int(np.argmax(eps <= 0))
+            if src is not None:
+                i = int(src[i])
+            eps = particles.softening
             raise ValueError(
                 f"gravity.softening: particle index {i} (id {int(particles.ids[i])}) has "
                 f"softening {eps[i]!r}; block timesteps use dt = sqrt(2 eta eps / |a|) and "
@@ -267,42 +334,81 @@ class SelfGravity(ForceModule):
 
     def accelerations(self, state: State, active: np.ndarray):
         p = state.particles
-        n = p.n
-        every = active.shape[0] == n
-        subset = None if every else active
+        if self.adaptive_softening:
+            self._adapt(p)
+        src = self._sources(p)
+        if src is None:
+            return self._tree_forces(p, p.pos, p.mass, p.softening, active, active, p.n)
+        # the tree over the sources only; the excluded particles (sinks) get nothing here
+        local = np.full(p.n, -1, np.int64)
+        local[src] = np.arange(src.shape[0])
+        la = local[active]
+        mine = la >= 0
+        acc = np.zeros((active.shape[0], 3))
+        pot = np.zeros(active.shape[0])
+        if mine.any():
+            acc[mine], pot[mine] = self._tree_forces(
+                None, np.ascontiguousarray(p.pos[src]), p.mass[src], p.softening[src],
+                la[mine], active[mine], src.shape[0])
+        self._acc[active[~mine]] = 0.0
+        self._pot[active[~mine]] = 0.0
+        return acc, pot
+
+    def _tree_forces(self, p, pos, mass, soft, idx, gidx, n):
+        """Forces on the particles ``idx`` of (pos, mass, soft) (n of them) from all of them;
+        ``gidx`` are their indices in the run's arrays (for the stored accelerations)."""
+        every = idx.shape[0] == n
+        subset = None if every else idx
         if self.box is not None:
-            acc, pot = self._periodic(p, active, every)
+            acc, pot = self._periodic(p, idx, every)
         elif self.method == "direct":
-            acc, pot = _gravity.direct(p.pos, p.mass, p.softening, G=self.G, kernel=self.kernel,
-                                       active=subset)
+            acc, pot = _gravity.direct(pos, mass, soft, G=self.G, kernel=self.kernel,
+                                       active=subset, pair_softening=self._pair)
         else:
             a_old = None
             if self.criterion == "relative" and self._have_old:
-                a_old = self._acc if every else self._acc[active]
+                a_old = self._acc[gidx]
             acc, pot = _gravity.accelerations(
-                p.pos, p.mass, p.softening, G=self.G, theta=self.theta,
+                pos, mass, soft, G=self.G, theta=self.theta,
                 criterion=self.criterion, alpha=self.alpha, quadrupole=self.quadrupole,
-                kernel=self.kernel, a_old=a_old, leaf_size=self.leaf_size, active=subset)
+                kernel=self.kernel, a_old=a_old, leaf_size=self.leaf_size, active=subset,
+                pair_softening=self._pair)
+        self._acc[gidx] = acc
+        self._pot[gidx] = pot
         if every:
-            self._acc[:] = acc
-            self._pot[:] = pot
             self._have_old = True
-        else:
-            self._acc[active] = acc
-            self._pot[active] = pot
         return acc, pot
 
     def timestep(self, state: State, acc: np.ndarray, active: np.ndarray):
-        dt = gravity_timestep(acc, state.particles.softening[active], self.eta)
+        p = state.particles
+        if self.exclude_types:
+            # the excluded particles' steps are their own module's (sinks)
+            out = np.full(active.shape[0], np.inf)
+            mine = ~np.isin(p.ptype[active], self.exclude_types)
+            out[mine] = gravity_timestep(acc[mine], p.softening[active[mine]], self.eta)
+            return out
+        dt = gravity_timestep(acc, p.softening[active], self.eta)
         if state.comoving:
             # GADGET-2 (timestep.c): dt = sqrt(2 eta a eps / |a^-2 g|) in cosmic time, with
             # eps comoving and g the comoving acceleration; in ln a: times H(a)
             dt = dt * (state.hubble * state.a ** 1.5)
         return dt
 
+    @property
+    def _pair(self) -> str:
+        return "mean" if self.adaptive_softening else "max"
+
     def energy(self, state: State) -> dict[str, float]:
         # comoving: the peculiar potential energy is 0.5 sum m phi_comoving / a
-        return {"potential": 0.5 * float(np.dot(state.particles.mass, self._pot)) / state.a}
+        w = 0.5 * float(np.dot(state.particles.mass, self._pot)) / state.a
+        if self.adaptive_softening:
+            from .hydro.gravsoft import softening_self_energy
+
+            # the i = j terms of the mean-rule potential (Price & Monaghan 2007): with them
+            # K + U + W is what the correction force conserves
+            g = self.sph.gas
+            w += softening_self_energy(state.particles.mass[g], self.sph.h_now, self.G)
+        return {"potential": w}
 
     def describe(self) -> str:
         soft = f"{self.kernel} softening"
@@ -320,6 +426,9 @@ class SelfGravity(ForceModule):
                 f"relative criterion alpha = {self.alpha:g} (geometric theta = {self.theta:g} "
                 f"on the first step)")
         quad = "monopole + quadrupole" if self.quadrupole else "monopole only"
+        if self.adaptive_softening:
+            soft = ("gas softening at h (Price & Monaghan 2007: mean pair rule, correction "
+                    "terms), others spline")
         return (f"self-gravity: tree ({crit}, {quad}, leaves of <= {self.leaf_size}), {soft}, "
                 f"G = {self.G:.6g}")
 
@@ -477,9 +586,63 @@ class Simulation:
                 raise ValueError(f"Simulation: checkpoint_interval_s must be >= 0 (0: only on "
                                  f"a signal), got {checkpoint_interval_s!r}")
         self.checkpoint_interval_s = checkpoint_interval_s
+        self._sinks = self._wire_sinks()
+        self._wire_adaptive_softening()
         self._restored: dict | None = None  # a checkpoint to continue from (load_checkpoint)
         self._stop_reason: str | None = None  # set by a signal or request_stop()
         self._callbacks: list = []
+
+    def _wire_sinks(self):
+        """With a sinks module: the tree leaves the sinks out, and the sinks' energy
+        bookkeeping learns of the other modules (treesph.sinks)."""
+        sinks = [m for m in self.modules if hasattr(m, "accrete") and hasattr(m, "sink_index")]
+        if not sinks:
+            return None
+        if len(sinks) > 1:
+            raise ValueError("Simulation: more than one sinks module")
+        sk = sinks[0]
+        if self.cosmology is not None:
+            raise ValueError("Simulation: sink particles are not available in comoving runs")
+        ext = []
+        for m in self.modules:
+            if isinstance(m, SelfGravity):
+                m.exclude_types = (5,)
+                m._src = None
+                sk.pair_gravity = (m.G, m.kernel)
+            elif hasattr(m, "potential") and hasattr(m, "evaluate"):
+                ext.append(m)
+            elif hasattr(m, "internal_energy"):
+                sk.thermal_energy = m.internal_energy
+        if ext:
+            sk.external_potential = lambda x: sum(m.potential(x) for m in ext)
+        return sk
+
+    def _wire_adaptive_softening(self) -> None:
+        """Adaptive gas softening (gravity.adaptive_softening): the SPH module must come
+        before self-gravity and hands it h; it adds the correction force."""
+        for k, m in enumerate(self.modules):
+            if isinstance(m, SelfGravity) and m.adaptive_softening:
+                sph = [j for j, s in enumerate(self.modules) if hasattr(s, "adaptive_G")]
+                if not sph or sph[0] > k:
+                    raise ValueError("Simulation: adaptive softening needs the SPH module "
+                                     "before self-gravity in the module list")
+                m.sph = self.modules[sph[0]]
+                m.sph.adaptive_G = m.G
+
+    def _accrete(self, integ: BlockLeapfrog, opened: np.ndarray) -> None:
+        """Sink accretion as particles open their steps (treesph.sinks): merge, then drop
+        the accreted particles from the particles, every module and the integrator."""
+        sk = self._sinks
+        removed = sk.accrete(self.particles, opened, integ._acc, integ._pot)
+        if removed.shape[0] == 0:
+            return
+        keep = np.ones(self.particles.n, np.bool_)
+        keep[removed] = False
+        for m in self.modules:
+            m.remove_particles(keep)
+        self.particles.remove(keep)
+        integ.remove_particles(keep, fields=self._fields())
+        log.debug("sinks: %d particle(s) accreted at t = %.10g", removed.shape[0], integ.time)
 
     # ------------------------------------------------------------------ from a parameter file
 
@@ -519,6 +682,14 @@ class Simulation:
                 any(float(b) != gbox for b in hy.box):
             raise ConfigError(f"{where}: gravity.box = {gbox!r} differs from hydro.box = "
                               f"{hy.box}", key="gravity.box")
+        if g.enabled and g.adaptive_softening and (g.kernel != "spline" or gbox is not None):
+            raise ConfigError(f"{where}: gravity.adaptive_softening needs gravity.kernel = "
+                              f"'spline' and open boundaries (got kernel = {g.kernel!r}, box = "
+                              f"{gbox!r})", key="gravity.adaptive_softening")
+        if g.enabled and g.adaptive_softening and not hy.enabled:
+            raise ConfigError(f"{where}: gravity.adaptive_softening needs hydro.enabled = true "
+                              "(the gas softening follows the SPH h)",
+                              key="gravity.adaptive_softening")
         if g.enabled:
             if g.softening_by_type is not None:
                 eps = np.asarray(g.softening_by_type, dtype=np.float64)[particles.ptype]
@@ -536,15 +707,34 @@ class Simulation:
                                        quadrupole=g.quadrupole, kernel=g.kernel,
                                        leaf_size=g.leaf_size, eta=ts.eta, box=gbox,
                                        periodic_method=g.periodic_method, pm_grid=g.pm_grid,
-                                       asmth=g.asmth, rcut=g.rcut))
+                                       asmth=g.asmth, rcut=g.rcut,
+                                       adaptive_softening=g.adaptive_softening))
         box_size = 0.0 if gbox is None or not g.enabled else float(gbox)
         if hy.enabled:
-            modules.append(_make_sph(cfg, particles, where))
+            sph = _make_sph(cfg, particles, where)
+            if g.enabled and g.adaptive_softening:
+                # SPH first: its density sets h before the tree is walked with it
+                modules.insert(0, sph)
+            else:
+                modules.append(sph)
             if hy.box is not None:
                 box_size = float(max(hy.box))
         from .external import from_config as _external_from_config  # it imports this module
 
         ext = _external_from_config(cfg, where)
+        sk = cfg.sinks
+        if sk.enabled:
+            if cosmology is not None:
+                raise ConfigError(f"{where}: sink particles are not available in comoving runs "
+                                  "(cosmology.enabled = true)", key="sinks.enabled")
+            if g.enabled and gbox is not None:
+                raise ConfigError(f"{where}: sink particles are not available with periodic "
+                                  "gravity (gravity.box)", key="sinks.enabled")
+            from .sinks import Sinks
+
+            modules.append(Sinks(accretion_radius=sk.accretion_radius, softening=sk.softening,
+                                 G=cfg.units.G, eta=sk.eta, check_bound=sk.check_bound,
+                                 accrete=sk.accrete))
         if ext is not None:
             if cosmology is not None:
                 raise ConfigError(f"{where}: external potentials are not available in comoving "
@@ -564,7 +754,7 @@ class Simulation:
                 m.setup(particles, mode=ts.mode)
         except ValueError as exc:
             head = str(exc).split(":", 1)[0]
-            key = head if head.startswith(("gravity.", "hydro.")) else None
+            key = head if head.startswith(("gravity.", "hydro.", "sinks.")) else None
             raise ConfigError(f"{where}: {exc}", key=key) from None
         sim._setup_done = True
         return sim
@@ -680,15 +870,21 @@ class Simulation:
         gas = p.ptype == 0
         etherm = float(np.dot(p.mass[gas], p.u[gas]))
         epot = 0.0
+        einternal = 0.0
         for m in self.modules:
             contrib = m.energy(state)
             epot += float(contrib.get("potential", 0.0))
             etherm += float(contrib.get("thermal", 0.0))
-        etot = ekin + etherm + epot
+            einternal += float(contrib.get("internal", 0.0))
+        etot = ekin + etherm + epot + einternal
         if self.clock is not None:
             etot += self._layzer_irvine(integ.time, ekin, etherm, epot)
         mom = p.momentum()
         ang = p.angular_momentum()
+        for m in self.modules:
+            spin = m.angular_momentum()
+            if spin is not None:
+                ang = ang + spin
         bmin, bmax, nb = bin_summary(integ.bin_histogram())
         return {
             "time": self._label(integ.time), "step": integ.n_steps,
@@ -812,6 +1008,8 @@ class Simulation:
                     log.info("resuming at t = %.10g (step %d) from %s", self._label(integ.time),
                              integ.n_steps, restored["file"])
                 integ.add_callback(on_step)
+                if self._sinks is not None:
+                    integ.add_open_hook(self._accrete)
                 if progress:
                     from tqdm import tqdm
 
@@ -1086,6 +1284,14 @@ class Simulation:
                 self._setup_done = True
             p = self.particles
             parts = ck["particles"]
+            n_ck = np.asarray(parts["mass"]).shape[0]
+            if n_ck != p.n and self._sinks is not None and n_ck < p.n:
+                # sinks accreted particles before the checkpoint: take its particle set and
+                # set the modules up again on it (their saved state then goes in below)
+                for key in _PARTICLE_ARRAYS:
+                    setattr(p, key, np.array(parts[key]))
+                for m in self.modules:
+                    m.setup(p, mode=self.mode)
             for key in _PARTICLE_ARRAYS:
                 cur, new = getattr(p, key), np.asarray(parts[key])
                 if cur.shape != new.shape or cur.dtype != new.dtype:
@@ -1153,8 +1359,11 @@ class Simulation:
         path = self.snapshot_path(k)
         self._synchronise(integ)
         extra: dict = {}
+        by_type: dict = {}
         for m in self.modules:
             extra.update(m.snapshot_fields())
+            for t, fields in m.snapshot_type_fields().items():
+                by_type.setdefault(t, {}).update(fields)
         parts = self.particles
         cosmo = {}
         t = integ.time
@@ -1171,7 +1380,8 @@ class Simulation:
         write_snapshot(path, parts, time=t, units=self.units,
                        parameters=self.parameters, acceleration=np.array(integ.acc),
                        potential=np.array(integ.pot), box_size=self.box_size,
-                       extra_gas_fields=extra or None, **cosmo)
+                       extra_gas_fields=extra or None, extra_type_fields=by_type or None,
+                       **cosmo)
         log.info("snapshot %s at t = %.6g", path, t)
         return str(path)
 

@@ -146,6 +146,9 @@ class SPH(ForceModule):
     """
 
     name = "SPH"
+    #: G of the self-gravity when the gas softening follows h (set by the Simulation for
+    #: gravity.adaptive_softening): the module then adds Price & Monaghan's correction force
+    adaptive_G = None
 
     def __init__(self, eos: EOS, *, kernel: str = "cubic", n_ngb: float | None = None,
                  courant: float = 0.15, alpha: float = 0.8, switch: str = "balsara",
@@ -240,6 +243,7 @@ class SPH(ForceModule):
         self._tree: GasTree | None = None
         self._tlast_eval = None
         self._particles = p
+        self.h_now = self._h.copy()  # h of every gas particle at the last evaluation
         self.synchronise(State(p, p.vel, math.log(a0), a=a0))
 
     def _check_comoving(self):
@@ -387,6 +391,10 @@ class SPH(ForceModule):
             balsara=bal, alpha=self._alpha, active=act, kernel=self.kernel, u=u_gas,
             alpha_u=self.alpha_u, return_vsig_cd=True, all_pairs=self.switch == "disc",
             hubble_w=hub_w)
+        self.h_now = h_pred
+        if self.adaptive_G is not None:
+            acc_g += self._softening_correction(gt, p, mass, h_pred, rho_pred, act,
+                                                gt.caller_order(status_t))
         if state.comoving:
             # dp/dt = a^(-3 (gamma - 1)) (comoving SPH acceleration) = (1/a) a^(4 - 3 gamma)
             # (...): the integrator's kick is int dt / a; dA/dt in physical time
@@ -485,6 +493,47 @@ class SPH(ForceModule):
         lim_t = np.minimum(lim_self, lim_thread.min(axis=0))
         limit[gas] = gt.caller_order(lim_t)
         return limit
+
+    def _softening_correction(self, gt, p, mass, h, rho, act, status):
+        """Price & Monaghan (2007) correction force of the adaptive gas softening (the
+        gravity of gas softened at h; treesph.hydro.gravsoft)."""
+        from .gravsoft import adaptive_softening_terms
+
+        others = np.flatnonzero((p.ptype != 0) & (p.ptype != 5))  # sinks: their own module
+        oth = (p.pos[others], p.mass[others]) if others.shape[0] else None
+        clamped = act & ((status == 3) | (status == 4))
+        _zeta, corr = adaptive_softening_terms(gt, mass, h, rho, self._omega, active=act,
+                                               G=self.adaptive_G, kernel=self.kernel,
+                                               others=oth, clamped=clamped)
+        return corr
+
+    # ------------------------------------------------------------------ sinks
+
+    def internal_energy(self, idx) -> np.ndarray:
+        """Specific internal energy u of the gas particles ``idx`` (run indices) now: from
+        the entropy and the last density (physical; for particles whose step just ended)."""
+        gi = self._gas_index[idx]
+        if np.any(gi < 0):
+            raise ValueError("hydro: internal_energy of a particle that is not gas")
+        if self.eos.evolves_entropy:
+            return self.eos.u_from_entropy(self.entropy[idx], self._rho[gi])
+        return self.eos.u_isothermal(self._particles.pos[idx])
+
+    def remove_particles(self, keep: np.ndarray) -> None:
+        """Drop the particles where ``keep`` is False (accreted gas) from the gas arrays."""
+        kg = keep[self.gas]
+        for name in ("_rho", "_h", "_omega", "_divv", "_curl", "_t_last", "_vsig", "_vsig_cd",
+                     "_alpha", "h_now"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[kg]))
+        new_index = np.cumsum(keep) - 1
+        self.gas = np.ascontiguousarray(new_index[self.gas[kg]])
+        if self.gas.shape[0] == 0:
+            raise ValueError("hydro: the sinks accreted every gas particle")
+        self.entropy = np.ascontiguousarray(self.entropy[keep])
+        n = int(keep.sum())
+        self._gas_index = np.full(n, -1, np.int64)
+        self._gas_index[self.gas] = np.arange(self.gas.shape[0])
+        self._tree = None  # rebuilt on demand (the limiter) or at the next evaluation
 
     # ------------------------------------------------------------------ state for output
 

@@ -254,7 +254,9 @@ def _common(name, M, softening, cs0, R0, q, G):
 def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 1.0,
          R_out: float = 2.5, p: float = 1.0, cs0: float = 0.05, R0: float = 1.0,
          q: float = 0.25, softening: float = 0.1, sampling: str = "random", G: float = 1.0,
-         seed: int = 0, kernel: str = "cubic", n_ngb: float | None = None) -> Particles:
+         seed: int = 0, kernel: str = "cubic", n_ngb: float | None = None,
+         central_sink: bool = False, planet_mass: float = 0.0,
+         planet_radius: float | None = None) -> Particles:
     """A locally isothermal gas disc, Sigma ∝ R^-p on [R_in, R_out], in equilibrium about a
     softened point mass (module docstring).
 
@@ -273,6 +275,14 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
     sampling : "random" or "quasi" (stratified radii, golden-angle azimuths; less noise).
     G, seed, kernel, n_ngb : the gravitational constant, the random seed, and the kernel and
         neighbour number of the first guess of h.
+    central_sink : the central mass is a sink particle (type 5, mass M, the last particle)
+        instead of an external potential: run with [sinks] on and no [external]. Its spline
+        softening is exactly Newtonian beyond 2.8 sinks.softening, so give ``softening = 0``
+        here (the equilibrium is then Kepler's) and keep 2.8 sinks.softening inside R_in.
+    planet_mass, planet_radius : a second sink (the planet) of this mass on a circular orbit
+        of this radius in the midplane (needs central_sink): the star and the planet orbit
+        their common centre of mass at the origin, at the separation planet_radius, with the
+        two-body speed sqrt(G (M + m_p) / a); the gas is set up about the star's mass alone.
     """
     name = "disc"
     n = _count(f"{name}: n", n)
@@ -284,10 +294,44 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
         raise ValueError(f"{name}: R_out = {R_out!r} must be > R_in = {R_in!r}")
     p = _real(f"{name}: p", p)
     sampling = _choice(f"{name}: sampling", sampling, _SAMPLINGS)
-    return _build(name, n, R_in, R_out, lambda R: (R / R_in) ** (-p),
-                  lambda R: np.full(np.shape(R), -p), M_disc, M=M, softening=softening,
-                  cs0=cs0, R0=R0, q=q, G=G, seed=seed, sampling=sampling, kernel=kernel,
-                  n_ngb=n_ngb)
+    gas = _build(name, n, R_in, R_out, lambda R: (R / R_in) ** (-p),
+                 lambda R: np.full(np.shape(R), -p), M_disc, M=M, softening=softening,
+                 cs0=cs0, R0=R0, q=q, G=G, seed=seed, sampling=sampling, kernel=kernel,
+                 n_ngb=n_ngb)
+    if not isinstance(central_sink, (bool, np.bool_)):
+        raise ValueError(f"{name}: central_sink must be true or false, got {central_sink!r}")
+    planet_mass = _nonnegative(f"{name}: planet_mass", planet_mass)
+    if planet_mass > 0 and not central_sink:
+        raise ValueError(f"{name}: planet_mass > 0 needs central_sink = true (the star and the "
+                         f"planet are both sinks)")
+    if not central_sink:
+        return gas
+    return _with_sinks(gas, M, G, planet_mass, planet_radius, name)
+
+
+def _with_sinks(gas: Particles, M, G, m_p, a, name) -> Particles:
+    """The gas plus the star (and the planet) as type-5 particles (:func:`disc`)."""
+    spos = [[0.0, 0.0, 0.0]]
+    svel = [[0.0, 0.0, 0.0]]
+    smass = [M]
+    if m_p > 0:
+        if a is None:
+            raise ValueError(f"{name}: planet_mass > 0 needs planet_radius")
+        a = _positive(f"{name}: planet_radius", a)
+        mt = M + m_p
+        v = math.sqrt(G * mt / a)  # relative speed of the circular two-body orbit
+        spos = [[-m_p / mt * a, 0.0, 0.0], [M / mt * a, 0.0, 0.0]]
+        svel = [[0.0, -m_p / mt * v, 0.0], [0.0, M / mt * v, 0.0]]
+        smass = [M, m_p]
+    ns = len(smass)
+    n = gas.n
+    return Particles(pos=np.vstack([gas.pos, spos]), vel=np.vstack([gas.vel, svel]),
+                     mass=np.concatenate([gas.mass, smass]),
+                     ids=np.arange(1, n + ns + 1, dtype=np.uint64),
+                     ptype=np.concatenate([gas.ptype, np.full(ns, 5, np.int8)]),
+                     softening=0.0, u=np.concatenate([gas.u, np.zeros(ns)]),
+                     rho=np.concatenate([gas.rho, np.zeros(ns)]),
+                     h=np.concatenate([gas.h, np.zeros(ns)]))
 
 
 def ring(n: int = 20000, *, M: float = 1.0, M_ring: float = 0.01, R_ring: float = 1.0,
@@ -365,7 +409,9 @@ def _register() -> None:
     common = {"M": "mass", "softening": "length", "cs0": "velocity", "R0": "length", "q": None,
               "sampling": None, "kernel": None, "n_ngb": None, "n": None}
     register_ics("disc", disc, {**common, "M_disc": "mass", "R_in": "length",
-                                "R_out": "length", "p": None}, uses_G=True)
+                                "R_out": "length", "p": None, "central_sink": None,
+                                "planet_mass": "mass", "planet_radius": "length"},
+                 uses_G=True)
     register_ics("ring", ring, {**common, "M_ring": "mass", "R_ring": "length",
                                 "profile": None, "tau0": None, "width": "length"},
                  uses_G=True)

@@ -311,6 +311,7 @@ def write_snapshot(
     extra_gas_fields: dict | None = None,
     acceleration=None,
     potential=None,
+    extra_type_fields: dict | None = None,
 ) -> str:
     """Write ``particles`` as a GADGET-style HDF5 snapshot at ``path`` (atomically).
 
@@ -341,6 +342,10 @@ def write_snapshot(
         Written as ``Acceleration`` for every type.
     potential : (N,) array, optional
         Written as ``Potential`` for every type.
+    extra_type_fields : dict, optional
+        ``{ptype (1..5): {name: array or (array, dims)}}``: datasets for other types (e.g.
+        the sinks' ``AccretionRadius`` in ``PartType5``), each with one row per particle of
+        that type in their order in ``particles`` (or N rows), dims as for extra_gas_fields.
 
     Returns the path written (as a str).
     """
@@ -365,6 +370,18 @@ def write_snapshot(
     n_gas = int(gas_mask.sum())
     gamma = _gamma_from(flat_params)
     gas_extra = _prepare_gas_extra(extra_gas_fields, n, n_gas, gas_mask, gamma)
+    type_extra = {0: gas_extra}
+    if extra_type_fields:
+        if not isinstance(extra_type_fields, Mapping):
+            raise ValueError(f"write_snapshot: extra_type_fields must be a dict, got "
+                             f"{type(extra_type_fields)!r}")
+        for t, fields in extra_type_fields.items():
+            if t not in range(1, _NTYPES):
+                raise ValueError(f"write_snapshot: extra_type_fields key {t!r} must be a "
+                                 f"particle type 1..{_NTYPES - 1} (gas: extra_gas_fields)")
+            mask = particles.ptype == t
+            type_extra[t] = _prepare_gas_extra(fields, n, int(mask.sum()), mask, gamma,
+                                               label=f"extra_type_fields[{t}]")
     for key in particles.extra:
         if key in _DIMS or key in _DESCRIPTIONS or key in gas_extra:
             raise ValueError(
@@ -405,7 +422,8 @@ def write_snapshot(
                     continue
                 idx = np.flatnonzero(particles.ptype == t)
                 idx = idx[np.argsort(particles.ids[idx], kind="stable")]
-                _write_type_group(f, t, idx, particles, cgs, dimless, acc, pot, gas_extra)
+                _write_type_group(f, t, idx, particles, cgs, dimless, acc, pot,
+                                  type_extra.get(t, {}))
             del f.attrs[_UNFINISHED]
             _write_manifest(f)
         finally:
@@ -444,28 +462,29 @@ def _full_array(name: str, value, shape: tuple) -> np.ndarray | None:
     return arr
 
 
-def _prepare_gas_extra(fields, n, n_gas, gas_mask, gamma) -> dict:
-    """name -> (values for the gas particles in particle order, dims)."""
+def _prepare_gas_extra(fields, n, n_gas, gas_mask, gamma, label="extra_gas_fields") -> dict:
+    """name -> (values for the gas particles in particle order, dims); ``label`` names the
+    argument in errors (also used for the other types' fields, with their mask and count)."""
     if not fields:
         return {}
     if not isinstance(fields, Mapping):
-        raise ValueError(f"write_snapshot: extra_gas_fields must be a dict, got {type(fields)!r}")
+        raise ValueError(f"write_snapshot: {label} must be a dict, got {type(fields)!r}")
     if n_gas == 0:
-        raise ValueError("write_snapshot: extra_gas_fields given but there are no gas particles")
+        raise ValueError(f"write_snapshot: {label} given but there are no particles of that type")
     out = {}
     for name, value in fields.items():
         if not isinstance(name, str) or not name or "/" in name:
-            raise ValueError(f"write_snapshot: extra_gas_fields key {name!r} is not a valid name")
+            raise ValueError(f"write_snapshot: {label} key {name!r} is not a valid name")
         if name in _STANDARD or name in _GAS_STANDARD or name in ("Acceleration", "Potential"):
             raise ValueError(
-                f"write_snapshot: extra_gas_fields[{name!r}] would overwrite a standard dataset"
+                f"write_snapshot: {label}[{name!r}] would overwrite a standard dataset"
             )
         dims = None
         if isinstance(value, tuple) and len(value) == 2 and not np.isscalar(value[1]):
             value, dims = value
             if len(dims) != 3:
                 raise ValueError(
-                    f"write_snapshot: extra_gas_fields[{name!r}] dimensions must be "
+                    f"write_snapshot: {label}[{name!r}] dimensions must be "
                     f"(length, mass, time) exponents, got {dims!r}"
                 )
             dims = tuple(Fraction(x).limit_denominator(1000) for x in dims)
@@ -476,16 +495,16 @@ def _prepare_gas_extra(fields, n, n_gas, gas_mask, gamma) -> dict:
         arr = np.asarray(value)
         if arr.dtype.kind not in "biuf":
             raise ValueError(
-                f"write_snapshot: extra_gas_fields[{name!r}] must be numeric, got {arr.dtype}"
+                f"write_snapshot: {label}[{name!r}] must be numeric, got {arr.dtype}"
             )
         if arr.ndim == 0 or arr.shape[0] not in (n, n_gas):
             raise ValueError(
-                f"write_snapshot: extra_gas_fields[{name!r}] must have length N = {n} or "
-                f"N_gas = {n_gas}, got shape {arr.shape}"
+                f"write_snapshot: {label}[{name!r}] must have length N = {n} or "
+                f"N_type = {n_gas}, got shape {arr.shape}"
             )
         if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
             i = int(np.argmax(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1)))
-            raise ValueError(f"write_snapshot: extra_gas_fields[{name!r}] is not finite at row {i}")
+            raise ValueError(f"write_snapshot: {label}[{name!r}] is not finite at row {i}")
         if arr.shape[0] == n and n != n_gas:
             arr = arr[gas_mask]
         if arr.dtype == np.bool_:
@@ -669,8 +688,9 @@ def _verify_manifest(f, path: str, read: dict) -> None:
                                 f"the file is damaged{_EDITED}")
 
 
-def _write_type_group(f, t, idx, p: Particles, cgs, dimless, acc, pot, gas_extra):
-    """One PartType<t> group from the particles at indices idx (already sorted by id)."""
+def _write_type_group(f, t, idx, p: Particles, cgs, dimless, acc, pot, type_extra):
+    """One PartType<t> group from the particles at indices idx (already sorted by id);
+    ``type_extra``: this type's extra datasets (rows in the type's particle order)."""
     grp = f.create_group(f"PartType{t}")
     _write_dataset(grp, "Coordinates", p.pos[idx], _DIMS["Coordinates"], cgs, dimless)
     _write_dataset(grp, "Velocities", p.vel[idx], _DIMS["Velocities"], cgs, dimless)
@@ -681,14 +701,14 @@ def _write_type_group(f, t, idx, p: Particles, cgs, dimless, acc, pot, gas_extra
         _write_dataset(grp, "InternalEnergy", p.u[idx], _DIMS["InternalEnergy"], cgs, dimless)
         _write_dataset(grp, "Density", p.rho[idx], _DIMS["Density"], cgs, dimless)
         _write_dataset(grp, "SmoothingLength", p.h[idx], _DIMS["SmoothingLength"], cgs, dimless)
-        if gas_extra:
-            # gas_extra rows follow the gas particles' order in `particles`; idx is a
-            # permutation of exactly those particles, so map through their rank.
-            gas_pos = np.flatnonzero(p.ptype == 0)
-            rank = np.empty(p.n, dtype=np.int64)
-            rank[gas_pos] = np.arange(gas_pos.size)
-            for name, (arr, dims) in gas_extra.items():
-                _write_dataset(grp, name, arr[rank[idx]], dims, cgs, dimless)
+    if type_extra:
+        # the rows follow this type's particles' order in `particles`; idx is a permutation
+        # of exactly those particles, so map through their rank.
+        type_pos = np.flatnonzero(p.ptype == t)
+        rank = np.empty(p.n, dtype=np.int64)
+        rank[type_pos] = np.arange(type_pos.size)
+        for name, (arr, dims) in type_extra.items():
+            _write_dataset(grp, name, arr[rank[idx]], dims, cgs, dimless)
     if np.any(p.softening[idx] > 0):
         _write_dataset(grp, "Softenings", p.softening[idx], _DIMS["Softenings"], cgs, dimless)
     if acc is not None:

@@ -15,6 +15,12 @@ Acceptance of a node of side l, mass M, centre of mass s, for a group box B:
   every accepted interaction is exactly Newtonian. (Plummer-softened nodes use the softened
   monopole with eps = max(eps_i, eps_node).)
 
+Softened pairs (near particles) use h_ij = max(h_i, h_j) (GADGET-2), or with ``pair_mean`` the
+average of the two softened interactions, f_ij = [f(r, h_i) + f(r, h_j)] / 2 (Price &
+Monaghan 2007, MNRAS 374, 1347: phi_ij = [phi(r, h_i) + phi(r, h_j)] / 2), symmetric in
+i and j. Node acceptance is the same for both rules: a pair beyond both supports is Newtonian
+under either.
+
 Node multipole field at d = x - s (Springel et al. 2001, eq. 9; Q traceless):
   phi = -G [M/r + (d.Q.d) / (2 r^5)],
   a   = -G [M d / r^3 - Q.d / r^5 + 5 (d.Q.d) d / (2 r^7)].
@@ -202,6 +208,46 @@ def _flush_particles(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself, cx, cy, cz, sl
         pot[i] += np.float64(sp)
 
 
+@njit(cache=True, fastmath=FASTMATH32, error_model="numpy")
+def _flush_particles_mean(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself, cx, cy, cz, sl, kernel,
+                          ax, ay, az, pot):
+    """:func:`_flush_particles` with the averaged pair rule [f(r, h_i) + f(r, h_j)] / 2.
+
+    A separate loop (not a flag in the loop body), so the default max rule compiles exactly
+    as before; two softened pairs per interaction instead of one.
+    """
+    for i in range(t0, t1):
+        xi = np.float32((tx[i] - cx) * sl)
+        yi = np.float32((ty[i] - cy) * sl)
+        zi = np.float32((tz[i] - cz) * sl)
+        hi = np.float32(th[i] * sl)
+        hii = _F32_ONE / max(hi, _F32_TINY)
+        js = np.int32(tself[i])
+        sax = _F32_ZERO
+        say = _F32_ZERO
+        saz = _F32_ZERO
+        sp = _F32_ZERO
+        for k in range(pl):
+            dx = xi - pb[0, k]
+            dy = yi - pb[1, k]
+            dz = zi - pb[2, k]
+            notself = pidx[k] != js
+            r2 = dx * dx + dy * dy + dz * dz
+            r2 = r2 if notself else _F32_ONE
+            fi, p_i = softened_pair32(r2, hi, hii, kernel)
+            fj, p_j = softened_pair32(r2, pb[4, k], pb[5, k], kernel)
+            w = (_F32_HALF * pb[3, k]) if notself else _F32_ZERO
+            wf = w * (fi + fj)
+            sax -= wf * dx
+            say -= wf * dy
+            saz -= wf * dz
+            sp += w * (p_i + p_j)
+        ax[i] += np.float64(sax)
+        ay[i] += np.float64(say)
+        az[i] += np.float64(saz)
+        pot[i] += np.float64(sp)
+
+
 @njit(cache=True, inline="always")
 def _push_monopole(buf, n, x, y, z, m, soft, sl, sm):
     buf[0, n] = np.float32(x * sl)
@@ -217,7 +263,7 @@ def walk_gravity(
     tx, ty, tz, th, taold, tself,
     nodef, nodei,
     sx, sy, sz, smass, sh,
-    kernel, criterion, G, theta, alpha, use_quad, min_len, sm,
+    kernel, criterion, G, theta, alpha, use_quad, min_len, sm, pair_mean,
     nbuf, mbuf, pbuf, ibuf,
     ax, ay, az, pot, n_node_int, n_part_int,
 ):
@@ -236,7 +282,8 @@ def walk_gravity(
     (float32, quadrupoles), particles of opened leaves that lie entirely outside every softening
     length of the group (float32 monopoles: exactly Newtonian for the spline; for Plummer, every
     leaf not touching the group box), and the remaining near particles (float64, softened,
-    self-pair masked). Outputs are overwritten; ``n_node_int``/``n_part_int`` get each target's
+    self-pair masked; ``pair_mean``: averaged pairs, see the module docstring). Outputs are
+    overwritten; ``n_node_int``/``n_part_int`` get each target's
     node and particle interaction counts.
     """
     ng = g_start.shape[0]
@@ -353,8 +400,13 @@ def walk_gravity(
                 else:
                     for j in range(s, s + c):
                         if pl == cap_p:
-                            _flush_particles(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself,
-                                             gcx, gcy, gcz, sl, kernel, ax, ay, az, pot)
+                            if pair_mean:
+                                _flush_particles_mean(pb, pidx, pl, t0, t1, tx, ty, tz, th,
+                                                      tself, gcx, gcy, gcz, sl, kernel,
+                                                      ax, ay, az, pot)
+                            else:
+                                _flush_particles(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself,
+                                                 gcx, gcy, gcz, sl, kernel, ax, ay, az, pot)
                             pl = 0
                         _push_monopole(pb, pl, sx[j] - gcx, sy[j] - gcy, sz[j] - gcz,
                                        smass[j], sh[j], sl, sm)
@@ -370,8 +422,12 @@ def walk_gravity(
                      ax, ay, az, pot)
         _flush_nodes(mb, ml, t0, t1, tx, ty, tz, th, gcx, gcy, gcz, sl, kernel, False,
                      ax, ay, az, pot)
-        _flush_particles(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself, gcx, gcy, gcz, sl,
-                         kernel, ax, ay, az, pot)
+        if pair_mean:
+            _flush_particles_mean(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself, gcx, gcy, gcz,
+                                  sl, kernel, ax, ay, az, pot)
+        else:
+            _flush_particles(pb, pidx, pl, t0, t1, tx, ty, tz, th, tself, gcx, gcy, gcz, sl,
+                             kernel, ax, ay, az, pot)
         for i in range(t0, t1):
             ax[i] *= a_unit
             ay[i] *= a_unit
