@@ -14,7 +14,8 @@ Measured (wall, min of repeats, every thread):
   (the mean-density h, what a first step does; search radius 1.25 h);
 - forces (entropy formulation, grad-h, viscosity with the Balsara switch);
 - the peer: scipy cKDTree (periodic) k-nearest query with k = 2 n_ngb, then a Numba
-  Newton-Raphson for h on those neighbours — the usual Python pipeline.
+  Newton-Raphson for h on those neighbours — the usual Python pipeline (its cKDTree build
+  is timed apart too, for like-for-like ratios with and without the tree builds).
 Also process CPU seconds, for core-microseconds per particle. The densities of the two
 pipelines are compared (they solve the same equation; the difference is the h tolerance).
 """
@@ -141,20 +142,27 @@ def main(argv=None):
 
         def pipeline():
             t0 = time.perf_counter()
-            d, _ = cKDTree(pos, boxsize=1.0).query(pos, k=k, workers=-1)
+            kd = cKDTree(pos, boxsize=1.0)
+            tb = time.perf_counter()
+            d, _ = kd.query(pos, k=k, workers=-1)
             t1 = time.perf_counter()
             hh = h_good.copy()
             rr = np.empty(n)
             _knn_density(d, 1.0 / n, N_NGB, 1e-6, hh, rr)
-            return t1 - t0, hh, rr
+            return tb - t0, t1 - tb, hh, rr
 
         _knn_density(np.sort(rng.random((10, k)), axis=1), 1.0, N_NGB, 1e-6, np.ones(10),
                      np.empty(10))
-        w, c, (t_query, hh, rr) = _best(pipeline, 1)
+        w, c, (t_build, t_query, hh, rr) = _best(pipeline, 1)
         diff = float(np.max(np.abs(rr / r.rho - 1)))
-        peer = {"wall_s": w, "cpu_s": c, "query_s": t_query, "max_rel_density_diff": diff}
-        print(f"cKDTree pipeline    {w:.3f} s (query {t_query:.3f} s), density diff {diff:.2e}",
-              flush=True)
+        # the reference solution (tol 1e-8) against both, to see whose error the difference is
+        err_ours = float(np.max(np.abs(r.rho / res.rho - 1)))
+        err_peer = float(np.max(np.abs(rr / res.rho - 1)))
+        peer = {"wall_s": w, "cpu_s": c, "build_s": t_build, "query_s": t_query,
+                "max_rel_density_diff": diff, "max_rel_err_treesph": err_ours,
+                "max_rel_err_peer": err_peer}
+        print(f"cKDTree pipeline    {w:.3f} s (build {t_build:.3f} s, query {t_query:.3f} s), "
+              f"density diff {diff:.2e}", flush=True)
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -180,10 +188,18 @@ def main(argv=None):
     if peer:
         lines.append(f"| peer: cKDTree k={int(2 * N_NGB)} query + Numba h iteration | "
                      f"{peer['wall_s']:.3f} | {peer['cpu_s'] / n * 1e6:.2f} |")
+        dens = rows["density + h (guess within 3%)"][0]
+        tree = rows["tree build"][0]
         lines += ["", f"Density with h iteration, treesph vs the cKDTree pipeline: "
-                  f"{peer['wall_s'] / rows['density + h (guess within 3%)'][0]:.1f}x faster "
-                  f"(cKDTree query alone {peer['query_s']:.2f} s); the two densities agree to "
-                  f"{peer['max_rel_density_diff']:.1e} (h converged to 1e-5 here, 1e-6 there)."]
+                  f"{peer['wall_s'] / dens:.1f}x faster (cKDTree build "
+                  f"{peer['build_s']:.2f} s, query {peer['query_s']:.2f} s); like for like, "
+                  f"both without their tree build {(peer['wall_s'] - peer['build_s']) / dens:.1f}x, "
+                  f"both with it {peer['wall_s'] / (dens + tree):.1f}x. The two densities agree "
+                  f"to {peer['max_rel_density_diff']:.1e} (h converged to 1e-5 here, 1e-6 "
+                  f"there); against a tol = 1e-8 solution treesph is within "
+                  f"{peer['max_rel_err_treesph']:.1e}, the peer within "
+                  f"{peer['max_rel_err_peer']:.1e} (its rho is taken at the h before its last "
+                  "step)."]
     lines += ["", f"Momentum: |sum m a| / sum |m a| = {mom:.1e} (pairwise antisymmetric forces).",
               "", "GADGET-2 on this kind of machine spends ~15 core-µs of hydro per particle "
               "update (../shared/data/README.md)."]

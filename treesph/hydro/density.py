@@ -7,7 +7,11 @@ For each target i, h_i (the kernel's support radius) solves
 (Springel & Hernquist 2002, eq. 6-7; GADGET-2 keeps the neighbour *mass* in the kernel fixed,
 DesNumNgb = N). F rises monotonically with h (h^3 W(r, h) grows with h for every kernel here)
 from 4/3 pi sigma f(0) - N < 0, so the root is unique: Newton–Raphson, falling back to bisection
-whenever a step leaves the bracket. Converged when |dh| < tol h. Then, at that h:
+whenever a step leaves the bracket. The step is Newton's on ln N(h) = ln N against ln h
+(N = (4 pi/3) h^3 rho / m), exact when N grows as a power of h, which a nearly uniform
+neighbourhood does: from guesses within 3% it takes 2.6 sums on average against Newton's
+2.9 on F(h) (benchmarks/hydro.py's particles). Converged when
+|dh| < tol h (then the new h, whose error is ~dh^2/h, is taken). Then, at that h:
 
 - grad-h term (Springel & Hernquist 2002, eq. 8; Price 2012, eq. 30):
   Omega_i = 1 + h_i / (3 rho_i) d rho_i / d h_i;
@@ -16,7 +20,11 @@ whenever a step leaves the bracket. Converged when |dh| < tol h. Then, at that h
   rho_i curl v_i = sum_j m_j (v_i - v_j) x grad_i W_ij  (Monaghan 1992, eq. 4.2).
 
 One walk per group of targets gathers candidates within a search radius R of the group box
-(1.25 x the largest trial h); targets whose root lies beyond R retry with a larger R.
+(``grow`` x the largest trial h); targets whose root lies beyond R retry with a larger R.
+Per target: squared distances to the candidates (a vectorised pass), a branch-free
+compaction of those within the target's own radius, then the iteration runs over that short
+list with branch-free kernel sums (f and f' vanish beyond the support), and one last pass at
+the solution adds div v and curl v.
 """
 
 from __future__ import annotations
@@ -29,27 +37,37 @@ from numba import prange
 from .._jit import njit
 from .._softening import FASTMATH
 from ..kernels import kernel_df, kernel_f, kernel_sigma
-from ..tree.neighbours import distances2, gather_candidates, images_exact, min_image
+from ..tree.neighbours import distances2, gather_within, images_exact, min_image
 
 __all__ = ["density_kernel"]
 
 
-
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _sums(kind, h, rloc, mloc, n):
-    """(rho, d rho / d h) at support h over the target's local candidates (distances rloc)."""
+    """(rho, d rho / d h) at support h over the target's local candidates (distances rloc).
+    Branch-free: kernel_f and kernel_df are 0 for q >= 1, so the loop vectorises."""
     s = kernel_sigma(kind)
     hinv = 1.0 / h
     rho = 0.0
     drho = 0.0
     for k in range(n):
         q = rloc[k] * hinv
-        if q < 1.0:
-            f = kernel_f(kind, q)
-            rho += mloc[k] * f
-            drho += mloc[k] * (3.0 * f + q * kernel_df(kind, q))
+        f = kernel_f(kind, q)
+        rho += mloc[k] * f
+        drho += mloc[k] * (3.0 * f + q * kernel_df(kind, q))
     h3 = hinv * hinv * hinv
     return s * rho * h3, -s * drho * h3 * hinv
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _step(c, n_ngb, h, rho, drho):
+    """(next h, F): Newton in ln h on ln N = ln n_ngb with N = c h^3 rho, d ln N / d ln h =
+    3 + h rho'/rho; next h = -1 where that slope is not positive (the caller bisects)."""
+    N = c * h * h * h * rho
+    g = 3.0 + h * drho / rho
+    if g > 0.0 and N > 0.0:
+        return h * math.exp(-math.log(N / n_ngb) / g), N - n_ngb
+    return -1.0, N - n_ngb
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -64,18 +82,17 @@ def _solve_h(kind, n_ngb, mi, h0, hmin, hmax_search, tol, max_iter, rloc, mloc, 
     h = min(max(h0, hmin), hmax_search)
     for it in range(max_iter):
         rho, drho = _sums(kind, h, rloc, mloc, n)
-        F = c * h * h * h * rho - n_ngb
-        dF = c * h * h * (3.0 * rho + h * drho)
+        hn, F = _step(c, n_ngb, h, rho, drho)
         if F < 0.0:
             lo = h
         else:
             hi = h
             hi_known = True
-        if dF > 0.0:
-            hn = h - F / dF
-        else:
-            hn = -1.0
-        if not (hn > lo and hn < hi):
+        # a step below tol is taken even onto a bracket end: with the ln h step the root is
+        # often hit to round-off, and hn == h == lo would otherwise send the iteration off to
+        # bisect (or double) and reconverge to a different last bit (mirror images then differ)
+        small = hn > 0.0 and abs(hn - h) < tol * h
+        if not (hn > lo and hn < hi) and not small:
             if hi_known:
                 hn = 0.5 * (lo + hi)
             else:
@@ -97,6 +114,52 @@ def _solve_h(kind, n_ngb, mi, h0, hmin, hmax_search, tol, max_iter, rloc, mloc, 
     return h, 2
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def _final_sums(kind, h, xi, yi, zi, vxi, vyi, vzi, rloc, mloc, iloc, cidx, cx, cy, cz, vx, vy,
+                vz, n, L0, L1, L2, exact):
+    """Sums at the solution h: (sum m f, sum m (3 f + q f'), sum m f'/r (v_j - v_i).r_ij,
+    the three components of sum m f'/r (v_i - v_j) x r_ij, count of r < h). Branch-free
+    (terms vanish for r >= h; r = 0, the target itself, gets no gradient)."""
+    hinv = 1.0 / h
+    r_ = 0.0
+    dr_ = 0.0
+    dv = 0.0
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    cnt = 0
+    for q_ in range(n):
+        r = rloc[q_]
+        jj = iloc[q_]
+        j = cidx[jj]
+        mj = mloc[q_]
+        q = r * hinv
+        f = kernel_f(kind, q)
+        df = kernel_df(kind, q)
+        cnt += r < h
+        r_ += mj * f
+        dr_ += mj * (3.0 * f + q * df)
+        # grad_i W_ij = (sigma/h^4) f'(q) r_ij / r, r_ij = r_i - r_j
+        fac = mj * df * (1.0 / r if r > 0.0 else 0.0)
+        if exact:
+            rx = xi - cx[jj]
+            ry = yi - cy[jj]
+            rz = zi - cz[jj]
+        else:
+            rx = min_image(xi - cx[jj], L0)
+            ry = min_image(yi - cy[jj], L1)
+            rz = min_image(zi - cz[jj], L2)
+        ux = vx[j] - vxi
+        uy = vy[j] - vyi
+        uz = vz[j] - vzi
+        dv += fac * (ux * rx + uy * ry + uz * rz)
+        # (v_i - v_j) x r_ij
+        c0 += fac * (-uy * rz + uz * ry)
+        c1 += fac * (-uz * rx + ux * rz)
+        c2 += fac * (-ux * ry + uy * rx)
+    return r_, dr_, dv, c0, c1, c2, cnt
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend, gc, ghw, active,
                    child, nxt, start, count, bmin, bmax, hmax, x, y, z, m, vx, vy, vz, h,
@@ -111,7 +174,8 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
     ``status``: 0 converged, 2 not converged in max_iter, 3 clamped at hmin, 4 clamped at
     hlimit, 5 candidate buffer overflow (call again with larger scratch).
     ``scratch`` (6, threads, cap) float64 and ``iscratch`` (2, threads, cap) int64: per-thread
-    candidate buffers (see :func:`treesph.hydro.sph.scratch`).
+    candidate buffers (see :func:`treesph.hydro.sph.scratch`). ``hmax`` (node supports) is not
+    needed by the gather search; it stays in the signature for the callers.
     """
     ng = gstart.shape[0]
     cx = scratch[0]
@@ -122,6 +186,7 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
     d2 = scratch[5]
     ci = iscratch[0]
     il = iscratch[1]
+    sg = kernel_sigma(kind)
     for g in prange(ng):
         tid = numba.get_thread_id()
         s = gstart[g]
@@ -135,12 +200,19 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                 status[k] = 1  # pending
         if not any_active:
             continue
+        cxt = cx[tid]
+        cyt = cy[tid]
+        czt = cz[tid]
+        rlt = rl[tid]
+        mlt = ml[tid]
+        ilt = il[tid]
+        cit = ci[tid]
+        d2t = d2[tid]
         R = min(grow * hg, hlimit)
         while True:
-            nc = gather_candidates(gc[g, 0], gc[g, 1], gc[g, 2], ghw[g, 0], ghw[g, 1],
-                                   ghw[g, 2], R, False, child, nxt, start, count, bmin, bmax,
-                                   hmax, x, y, z, h, L0, L1, L2, cx[tid], cy[tid], cz[tid],
-                                   ci[tid])
+            nc = gather_within(gc[g, 0], gc[g, 1], gc[g, 2], ghw[g, 0], ghw[g, 1], ghw[g, 2],
+                               R, child, nxt, start, count, bmin, bmax, x, y, z, L0, L1, L2,
+                               cxt, cyt, czt, cit)
             if nc < 0:
                 for k in range(s, e):
                     if active[k] and status[k] == 1:
@@ -156,29 +228,23 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                 xi = x[k]
                 yi = y[k]
                 zi = z[k]
-                nl = 0
                 # own search radius: room to grow by ``grow``, within the group's
                 Rk = min(grow * h[k], R)
                 R2 = Rk * Rk
-                cxt = cx[tid]
-                cyt = cy[tid]
-                czt = cz[tid]
-                rlt = rl[tid]
-                mlt = ml[tid]
-                ilt = il[tid]
-                cit = ci[tid]
-                d2t = d2[tid]
                 distances2(xi, yi, zi, cxt, cyt, czt, nc, L0, L1, L2, exact, d2t)
+                # compaction without a branch: always write, advance when inside
+                # (nl <= jj < nc <= cap, so the write stays in the buffer)
+                nl = 0
                 for jj in range(nc):
-                    if d2t[jj] < R2:
-                        rlt[nl] = d2t[jj]
-                        ilt[nl] = jj
-                        nl += 1
+                    dd = d2t[jj]
+                    rlt[nl] = dd
+                    ilt[nl] = jj
+                    nl += dd < R2
                 for q_ in range(nl):
                     rlt[q_] = math.sqrt(rlt[q_])
                     mlt[q_] = m[cit[ilt[q_]]]
-                hk, st = _solve_h(kind, n_ngb, m[k], h[k], hmin, Rk, tol, max_iter, rlt,
-                                  mlt, nl)
+                mk = m[k]
+                hk, st = _solve_h(kind, n_ngb, mk, h[k], hmin, Rk, tol, max_iter, rlt, mlt, nl)
                 if st == 1:
                     if Rk >= hlimit:
                         st = 4
@@ -189,47 +255,11 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                         continue
                 h[k] = hk
                 status[k] = st
-                # final sums at h: rho, d rho/dh, div v, curl v, neighbour count
-                sg = kernel_sigma(kind)
+                r_, dr_, dv, c0, c1, c2, cnt = _final_sums(
+                    kind, hk, xi, yi, zi, vx[k], vy[k], vz[k], rlt, mlt, ilt, cit, cxt, cyt,
+                    czt, vx, vy, vz, nl, L0, L1, L2, exact)
                 hinv = 1.0 / hk
                 h4 = hinv * hinv * hinv * hinv
-                r_ = 0.0
-                dr_ = 0.0
-                dv = 0.0
-                c0 = 0.0
-                c1 = 0.0
-                c2 = 0.0
-                cnt = 0
-                vxi = vx[k]
-                vyi = vy[k]
-                vzi = vz[k]
-                for q_ in range(nl):
-                    r = rlt[q_]
-                    if r >= hk:
-                        continue
-                    cnt += 1
-                    jj = ilt[q_]
-                    j = cit[jj]
-                    mj = mlt[q_]
-                    q = r * hinv
-                    f = kernel_f(kind, q)
-                    df = kernel_df(kind, q)
-                    r_ += mj * f
-                    dr_ += mj * (3.0 * f + q * df)
-                    if r > 0.0:
-                        # grad_i W_ij = (sigma/h^4) f'(q) r_ij / r, r_ij = r_i - r_j
-                        fac = mj * df / r
-                        rx = min_image(xi - cxt[jj], L0)
-                        ry = min_image(yi - cyt[jj], L1)
-                        rz = min_image(zi - czt[jj], L2)
-                        ux = vx[j] - vxi
-                        uy = vy[j] - vyi
-                        uz = vz[j] - vzi
-                        dv += fac * (ux * rx + uy * ry + uz * rz)
-                        # (v_i - v_j) x r_ij
-                        c0 += fac * (-uy * rz + uz * ry)
-                        c1 += fac * (-uz * rx + ux * rz)
-                        c2 += fac * (-ux * ry + uy * rx)
                 rk = sg * r_ * hinv * hinv * hinv
                 rho[k] = rk
                 drho_dh[k] = -sg * dr_ * h4

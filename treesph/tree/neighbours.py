@@ -24,7 +24,7 @@ import numpy as np
 
 from .._jit import njit
 
-__all__ = ["gather_candidates", "group_boxes", "min_image"]
+__all__ = ["gather_candidates", "gather_within", "group_boxes", "min_image"]
 
 
 @njit(cache=True)
@@ -135,6 +135,85 @@ def gather_candidates(c0, c1, c2, hw0, hw1, hw2, radius, symmetric, child, nxt, 
                 cz[n] = pz
                 cidx[n] = k
                 n += 1
+        i = nxt[i]
+    return n
+
+
+@njit(cache=True, inline="always")
+def _shift(d, L):
+    """The multiple of L that brings d nearest 0 (0 when open): d - _shift(d, L) = _wrap(d, L)."""
+    if L > 0.0:
+        return L * np.floor(d / L + 0.5)
+    return 0.0
+
+
+@njit(cache=True)
+def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, bmin, bmax,
+                  x, y, z, L0, L1, L2, cx, cy, cz, cidx):
+    """The gather search of :func:`gather_candidates` (``symmetric`` False): the same
+    candidates at the same images in the same order (barring a rounding tie at exactly half a
+    period from the group centre, beyond any search radius when images are exact), faster: a leaf whose nearest image (to the group centre) lies wholly
+    inside the half-open period around the centre gives every particle that leaf's image
+    shift (each particle's own floor() would give the same), so the per-particle floors go;
+    candidates are appended without a branch. Returns their number, or -1 when a leaf might
+    not fit in the buffers (slightly conservative: counts the whole leaf).
+    """
+    cap = cidx.shape[0]
+    n = 0
+    nn = child.shape[0]
+    i = 0
+    r2 = radius * radius
+    while i < nn:
+        lo0 = bmin[i, 0]
+        hi0 = bmax[i, 0]
+        lo1 = bmin[i, 1]
+        hi1 = bmax[i, 1]
+        lo2 = bmin[i, 2]
+        hi2 = bmax[i, 2]
+        m0 = 0.5 * (lo0 + hi0) - c0
+        m1 = 0.5 * (lo1 + hi1) - c1
+        m2 = 0.5 * (lo2 + hi2) - c2
+        s0 = _shift(m0, L0)
+        s1 = _shift(m1, L1)
+        s2 = _shift(m2, L2)
+        # gap between the group box and the node's nearest image (as _gap)
+        g0 = max(0.0, abs(m0 - s0) - hw0 - 0.5 * (hi0 - lo0))
+        g1 = max(0.0, abs(m1 - s1) - hw1 - 0.5 * (hi1 - lo1))
+        g2 = max(0.0, abs(m2 - s2) - hw2 - 0.5 * (hi2 - lo2))
+        if g0 * g0 + g1 * g1 + g2 * g2 >= r2:
+            i = nxt[i]
+            continue
+        if child[i] >= 0:
+            i += 1
+            continue
+        a = start[i]
+        b = a + count[i]
+        if n + (b - a) > cap:
+            return -1
+        uni = ((L0 == 0.0 or (lo0 - s0 - c0 > -0.5 * L0 and hi0 - s0 - c0 < 0.5 * L0))
+               and (L1 == 0.0 or (lo1 - s1 - c1 > -0.5 * L1 and hi1 - s1 - c1 < 0.5 * L1))
+               and (L2 == 0.0 or (lo2 - s2 - c2 > -0.5 * L2 and hi2 - s2 - c2 < 0.5 * L2)))
+        for k in range(a, b):
+            if uni:
+                t0 = s0
+                t1 = s1
+                t2 = s2
+            else:
+                t0 = _shift(x[k] - c0, L0)
+                t1 = _shift(y[k] - c1, L1)
+                t2 = _shift(z[k] - c2, L2)
+            px = x[k] - t0
+            py = y[k] - t1
+            pz = z[k] - t2
+            e0 = max(0.0, abs(px - c0) - hw0)
+            e1 = max(0.0, abs(py - c1) - hw1)
+            e2 = max(0.0, abs(pz - c2) - hw2)
+            # always write, advance only when inside: no mispredicted branch
+            cx[n] = px
+            cy[n] = py
+            cz[n] = pz
+            cidx[n] = k
+            n += e0 * e0 + e1 * e1 + e2 * e2 < r2
         i = nxt[i]
     return n
 
