@@ -152,9 +152,10 @@ def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, b
                   x, y, z, L0, L1, L2, cx, cy, cz, cidx):
     """The gather search of :func:`gather_candidates` (``symmetric`` False): the same
     candidates at the same images in the same order (barring a rounding tie at exactly half a
-    period from the group centre, beyond any search radius when images are exact), faster: a leaf whose nearest image (to the group centre) lies wholly
-    inside the half-open period around the centre gives every particle that leaf's image
-    shift (each particle's own floor() would give the same), so the per-particle floors go;
+    period from the group centre, beyond any search radius when images are exact), faster: a
+    leaf whose nearest image (to the group centre) lies wholly inside the half-open period
+    around the centre gives every particle that leaf's image shift (each particle's own
+    floor() would give the same), so the per-particle floors go;
     candidates are appended without a branch. Returns their number, or -1 when a leaf might
     not fit in the buffers (slightly conservative: counts the whole leaf).
     """
