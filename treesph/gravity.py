@@ -276,7 +276,7 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
                   criterion: str = "geometric", alpha: float = 0.005, quadrupole: bool = True,
                   kernel: str = "spline", a_old=None, leaf_size: int = DEFAULT_LEAF_SIZE,
                   group_size: int = DEFAULT_GROUP_SIZE, active=None,
-                  return_stats: bool = False, pair_softening: str = "max"):
+                  return_stats: bool = False, pair_softening: str = "max", tree=None):
     """Tree accelerations and potentials of N particles on themselves.
 
     ``criterion="geometric"``: accept a node of side l at distance d if l/d < theta.
@@ -311,7 +311,10 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
         return empty + (GravityStats(0, 0, 0, 0.0, 0.0, 0.0, 0.0),) if return_stats else empty
     t0 = time.perf_counter()
     soft = _support(eps, kernel)
-    tree = build_octree(pos, mass, soft, leaf_size=leaf_size)
+    if tree is None:
+        tree = build_octree(pos, mass, soft, leaf_size=leaf_size)
+    else:
+        _check_tree(tree, pos, mass, soft)
     if active is None:
         g_start, g_end = tree.groups(group_size)
         tidx = np.arange(n, dtype=np.int64)  # targets = all particles, in tree order
@@ -335,6 +338,23 @@ def accelerations(pos, mass, softening, *, G: float = 1.0, theta: float = 0.5,
         order = tree.perm  # tree order -> the caller's particle order
     return _finish(acc_t, pot_t, order, soft, tree, g_start, nni, npi, t1 - t0, t2 - t1,
                    return_stats)
+
+
+def _check_tree(tree, pos, mass, soft) -> None:
+    """A given tree must be over these particles: same count, positions, masses and (to
+    rounding) softening supports, in its own order."""
+    n = pos.shape[0]
+    if tree.perm.shape[0] != n:
+        raise ValueError(f"accelerations: the given tree holds {tree.perm.shape[0]} particles, "
+                         f"not {n}")
+    p = tree.perm
+    if not (np.array_equal(tree.x, pos[p, 0]) and np.array_equal(tree.y, pos[p, 1])
+            and np.array_equal(tree.z, pos[p, 2]) and np.array_equal(tree.mass, mass[p])):
+        raise ValueError("accelerations: the given tree was built over other positions or "
+                         "masses")
+    if not np.allclose(tree.soft, soft[p], rtol=1e-12, atol=0.0):
+        raise ValueError("accelerations: the given tree's softening supports differ from "
+                         "softening")
 
 
 def accelerations_at(targets, pos, mass, softening, *, target_softening=0.0, G: float = 1.0,

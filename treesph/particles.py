@@ -81,6 +81,8 @@ class Particles:
         if self.ptype is None:
             self.ptype = np.ones(n, dtype=np.int8)
         self.ptype = np.ascontiguousarray(np.broadcast_to(self.ptype, (n,)), dtype=np.int8)
+        if not self.ptype.flags.writeable:
+            self.ptype = self.ptype.copy()
         if n and (self.ptype.min() < 0 or self.ptype.max() > 5):
             raise ValueError("Particles.ptype: GADGET particle types are 0..5")
         for name in ("softening", "u", "rho", "h"):

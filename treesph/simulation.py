@@ -215,6 +215,8 @@ class SelfGravity(ForceModule):
 
     name = "self-gravity"
     state_exclude = ("_src", "_src_n")
+    #: reuse the SPH module's tree when every particle is gas (the Simulation decides)
+    share_tree = True
 
     def __init__(self, *, method: str = "tree", G: float = 1.0, theta: float = 0.5,
                  criterion: str = "geometric", alpha: float = 0.005, quadrupole: bool = True,
@@ -261,6 +263,9 @@ class SelfGravity(ForceModule):
         #: the SPH module whose h sets the gas softening (adaptive softening; the Simulation
         #: links it and puts SPH first, so that h is current when the tree is walked)
         self.sph = None
+        #: the SPH module whose tree this walk reuses (every particle gas: one tree per step;
+        #: set by the Simulation, which puts SPH first)
+        self.sph_tree = None
         self.pm_grid = None if pm_grid is None else int(pm_grid)
         self.asmth = float(asmth)
         self.rcut = float(rcut)
@@ -284,6 +289,25 @@ class SelfGravity(ForceModule):
         self._acc = np.ascontiguousarray(self._acc[keep])
         self._pot = np.ascontiguousarray(self._pot[keep])
         self._src = None
+
+    def tree_supports(self, p: Particles, h_gas=None) -> np.ndarray:
+        """Softening supports of the gas as this module's walk uses them (for the tree the
+        SPH module builds and this module reuses); ``h_gas``: the gas h when the softening
+        follows it (adaptive softening), else the particles' fixed softening."""
+        from ._softening import SPLINE_SUPPORT_PER_EPS
+
+        if self.adaptive_softening:
+            eps = h_gas / SPLINE_SUPPORT_PER_EPS  # what _adapt writes into the softening
+        else:
+            eps = p.softening[self.sph_tree.gas]
+        return _gravity._support(eps, self.kernel)
+
+    def _shared_tree(self, state: State):
+        """The SPH module's tree of this evaluation, when it serves this walk too."""
+        sph = self.sph_tree
+        if sph is None or sph._tree is None or sph._tlast_eval != state.time:
+            return None
+        return sph._tree.tree
 
     def _adapt(self, p: Particles) -> None:
         """Gas softening at h (Price & Monaghan 2007): eps = h / 2.8, the spline support h."""
@@ -338,7 +362,8 @@ class SelfGravity(ForceModule):
             self._adapt(p)
         src = self._sources(p)
         if src is None:
-            return self._tree_forces(p, p.pos, p.mass, p.softening, active, active, p.n)
+            return self._tree_forces(p, p.pos, p.mass, p.softening, active, active, p.n,
+                                     tree=self._shared_tree(state))
         # the tree over the sources only; the excluded particles (sinks) get nothing here
         local = np.full(p.n, -1, np.int64)
         local[src] = np.arange(src.shape[0])
@@ -354,7 +379,7 @@ class SelfGravity(ForceModule):
         self._pot[active[~mine]] = 0.0
         return acc, pot
 
-    def _tree_forces(self, p, pos, mass, soft, idx, gidx, n):
+    def _tree_forces(self, p, pos, mass, soft, idx, gidx, n, tree=None):
         """Forces on the particles ``idx`` of (pos, mass, soft) (n of them) from all of them;
         ``gidx`` are their indices in the run's arrays (for the stored accelerations)."""
         every = idx.shape[0] == n
@@ -372,7 +397,7 @@ class SelfGravity(ForceModule):
                 pos, mass, soft, G=self.G, theta=self.theta,
                 criterion=self.criterion, alpha=self.alpha, quadrupole=self.quadrupole,
                 kernel=self.kernel, a_old=a_old, leaf_size=self.leaf_size, active=subset,
-                pair_softening=self._pair)
+                pair_softening=self._pair, tree=tree)
         self._acc[gidx] = acc
         self._pot[gidx] = pot
         if every:
@@ -588,6 +613,7 @@ class Simulation:
         self.checkpoint_interval_s = checkpoint_interval_s
         self._sinks = self._wire_sinks()
         self._wire_adaptive_softening()
+        self._wire_shared_tree()
         self._restored: dict | None = None  # a checkpoint to continue from (load_checkpoint)
         self._stop_reason: str | None = None  # set by a signal or request_stop()
         self._callbacks: list = []
@@ -616,6 +642,23 @@ class Simulation:
         if ext:
             sk.external_potential = lambda x: sum(m.potential(x) for m in ext)
         return sk
+
+    def _wire_shared_tree(self) -> None:
+        """One tree per step for both walks (DESIGN.md): when every particle is gas, the SPH
+        module comes before a tree self-gravity on open boundaries, and nothing is left out
+        of the tree, the SPH module builds its tree with the softening supports too and the
+        gravity walk reuses it (the same tree it would build: identical results)."""
+        sgs = [m for m in self.modules if isinstance(m, SelfGravity)]
+        sphs = [m for m in self.modules if hasattr(m, "adaptive_G")]
+        if len(sgs) != 1 or len(sphs) != 1:
+            return
+        sg, sph = sgs[0], sphs[0]
+        if not (sg.share_tree and sg.method == "tree" and sg.box is None and
+                not sg.exclude_types and self.modules.index(sph) < self.modules.index(sg)
+                and not np.any(sph.box > 0) and np.all(self.particles.ptype == 0)):
+            return
+        sg.sph_tree = sph
+        sph.share_tree = sg
 
     def _wire_adaptive_softening(self) -> None:
         """Adaptive gas softening (gravity.adaptive_softening): the SPH module must come
@@ -712,8 +755,11 @@ class Simulation:
         box_size = 0.0 if gbox is None or not g.enabled else float(gbox)
         if hy.enabled:
             sph = _make_sph(cfg, particles, where)
-            if g.enabled and g.adaptive_softening:
-                # SPH first: its density sets h before the tree is walked with it
+            share = (g.enabled and g.method == "tree" and gbox is None and hy.box is None
+                     and not cfg.sinks.enabled and bool(np.all(particles.ptype == 0)))
+            if g.enabled and (g.adaptive_softening or share):
+                # SPH first: its density sets h before the tree is walked with it, and (all
+                # particles gas) its tree serves the gravity walk too
                 modules.insert(0, sph)
             else:
                 modules.append(sph)

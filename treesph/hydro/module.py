@@ -149,6 +149,10 @@ class SPH(ForceModule):
     #: G of the self-gravity when the gas softening follows h (set by the Simulation for
     #: gravity.adaptive_softening): the module then adds Price & Monaghan's correction force
     adaptive_G = None
+    #: set by the Simulation when the self-gravity's particles are exactly the gas: the
+    #: SelfGravity module whose softening supports go into this module's tree, which its walk
+    #: then reuses (one tree per step for both walks)
+    share_tree = None
 
     def __init__(self, eos: EOS, *, kernel: str = "cubic", n_ngb: float | None = None,
                  courant: float = 0.15, alpha: float = 0.8, switch: str = "balsara",
@@ -316,7 +320,12 @@ class SPH(ForceModule):
         pos = p.pos[gas]
         vel = state.vel[gas]
         mass = p.mass[gas]
-        gt = GasTree(pos, mass, h_pred, box=self.box)
+        sg = self.share_tree
+        if sg is None:
+            gt = GasTree(pos, mass, h_pred, box=self.box)
+        else:
+            gt = GasTree(pos, mass, h_pred, box=self.box, leaf_size=sg.leaf_size,
+                         soft=sg.tree_supports(p, h_pred))
         self._tree = gt
         # density for the active gas
         n = ng
@@ -392,6 +401,8 @@ class SPH(ForceModule):
             alpha_u=self.alpha_u, return_vsig_cd=True, all_pairs=self.switch == "disc",
             hubble_w=hub_w)
         self.h_now = h_pred
+        if sg is not None and sg.adaptive_softening:
+            gt.set_soft(gt.tree_order(sg.tree_supports(p, h_pred)))  # the h of this step
         if self.adaptive_G is not None:
             acc_g += self._softening_correction(gt, p, mass, h_pred, rho_pred, act,
                                                 gt.caller_order(status_t))

@@ -80,10 +80,12 @@ class GasTree:
     """
 
     def __init__(self, pos, mass, h, *, box=None, leaf_size: int = 16,
-                 group_size: int = DEFAULT_GROUP):
+                 group_size: int = DEFAULT_GROUP, soft=None):
+        # ``soft``: gravitational softening supports, so that the same tree serves the gravity
+        # walk (treesph.gravity.accelerations(tree=...): one tree per step for both)
         self.box = check_box(box)
         _check_inside(pos, self.box)
-        self.tree = build_octree(pos, mass, None, h, leaf_size=leaf_size)
+        self.tree = build_octree(pos, mass, soft, h, leaf_size=leaf_size)
         t = self.tree
         self.gstart, self.gend = t.groups(group_size)
         ng = self.gstart.shape[0]
@@ -95,6 +97,12 @@ class GasTree:
         # the largest support for which every neighbour has one periodic image
         per = self.box[self.box > 0]
         self.hlimit = 0.5 * float(per.min()) * (1.0 - 1e-12) if per.size else np.inf
+
+    def set_soft(self, soft_tree):
+        """New softening supports (tree order) and the nodes' softmax (adaptive softening)."""
+        t = self.tree
+        t.soft[:] = soft_tree
+        _refresh_hmax(t.start, t.count, t.child, t.next, t.soft, t.softmax)
 
     def set_h(self, h_tree):
         self.h[:] = h_tree
