@@ -80,7 +80,12 @@ def test_accretion_conserves_mass_momentum_and_angular_momentum_to_round_off():
 
 def test_each_event_books_its_energy():
     """At every accretion event K + U + W (exact sums, before and after, at the same time)
-    changes by what E_accreted books, to round-off (measured 1e-16 of |E| ~ 0.2)."""
+    changes by what E_accreted books, to round-off: the accreted particles' own kinetic,
+    thermal and binding energy, the sink's move, and the neighbours' thermal energy, which
+    falls as the particle leaves their density sums (U here from densities summed at the
+    neighbours' h, which is what the booking assumes; measured 1e-16 of |E| ~ 0.2)."""
+    from treesph.kernels import W as kernel_W
+
     sim, sph, sk = _infall_sim(t_end=0.05)
     orig = sim._accrete
 
@@ -88,7 +93,10 @@ def test_each_event_books_its_energy():
         p = sim.particles
         g = np.flatnonzero(p.ptype == 0)
         _a, pg = gravity.direct(p.pos[g], p.mass[g], p.softening[g])
-        U = float(np.dot(p.mass[g], sph.internal_energy(g)))
+        r = np.linalg.norm(p.pos[g][:, None, :] - p.pos[g][None, :, :], axis=2)
+        h = sph.h_now[:, None]
+        rho = (p.mass[g][None, :] * kernel_W(r, np.broadcast_to(h, r.shape))).sum(axis=1)
+        U = float(np.dot(p.mass[g], sph.eos.u_from_entropy(sph.entropy[g], rho)))
         W = 0.5 * float(np.dot(p.mass[g], pg)) + sk.energy(sim._mkstate(p.vel, 0.0))["potential"]
         return p.kinetic_energy() + U + W
 

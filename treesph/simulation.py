@@ -639,6 +639,7 @@ class Simulation:
                 ext.append(m)
             elif hasattr(m, "internal_energy"):
                 sk.thermal_energy = m.internal_energy
+                sk.removal_energy = m.removal_energy
         if ext:
             sk.external_potential = lambda x: sum(m.potential(x) for m in ext)
         return sk

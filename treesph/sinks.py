@@ -36,8 +36,9 @@ merger. The accreted particles leave the run (every array shrinks).
 Energy: the accreted gas takes its kinetic energy relative to the merged centre of mass, its
 thermal energy and its binding energy into the sink; the module books the difference of
 K + U + W before and after each event in ``E_accreted`` (the potential part from the step's
-own potentials and a direct sum for the sink's move), and :meth:`energy` hands it to the
-diagnostics as "internal", so that E_total = K + U + W + E_accreted is conserved.
+own potentials and a direct sum for the sink's move; the neighbours' thermal energy, which
+falls as the particle leaves their density sums, to first order), and :meth:`energy` hands it
+to the diagnostics as "internal", so that E_total = K + U + W + E_accreted is conserved.
 
 Timesteps. A sink's step is never longer than the shortest step under way or opening (the
 integrator's limiter hook, with the wake-up of a sink mid-step), so every gas particle's step
@@ -217,6 +218,7 @@ class Sinks(ForceModule):
         #: set by the Simulation: callables for the energy bookkeeping of accretion
         self.external_potential = None  # x (n, 3) -> Phi (n,)
         self.thermal_energy = None  # gas indices -> u (n,)
+        self.removal_energy = None  # gas indices -> the neighbours' thermal energy change
 
     # ------------------------------------------------------------------ set-up
 
@@ -416,6 +418,8 @@ class Sinks(ForceModule):
             dE += _pair_sum(p.pos, p.mass, sup, removed, 0 if kernel == "spline" else 1, G)
         if self.thermal_energy is not None:
             dE -= float(np.dot(m, self.thermal_energy(removed)))
+        if self.removal_energy is not None:
+            dE += self.removal_energy(removed)  # the neighbours' density (and u) falls
         v = p.vel[removed]
         dE -= 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
         self.E_accreted -= dE

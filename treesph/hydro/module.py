@@ -530,6 +530,36 @@ class SPH(ForceModule):
             return self.eos.u_from_entropy(self.entropy[idx], self._rho[gi])
         return self.eos.u_isothermal(self._particles.pos[idx])
 
+    def removal_energy(self, idx) -> float:
+        """Change of the other gas particles' thermal energy when the gas particles ``idx``
+        (run indices) leave: each neighbour k loses m_j W(r_kj, h_k) of its density at fixed
+        entropy, u_k = A_k rho_k^(gamma - 1) / (gamma - 1) (0 for the isothermal EOS, whose
+        u does not depend on rho). Densities are the last evaluated, h the current (a first
+        order estimate of what the neighbours' next density evaluation shows)."""
+        if not self.eos.evolves_entropy or len(idx) == 0:
+            return 0.0
+        from ..kernels import W
+
+        p = self._particles
+        gas = self.gas
+        gone = np.zeros(p.n, np.bool_)
+        gone[idx] = True
+        left = ~gone[gas]
+        pos = p.pos[gas]
+        drho = np.zeros(gas.shape[0])
+        for i in np.asarray(idx):
+            r = np.linalg.norm(pos - p.pos[i], axis=1)
+            near = left & (r < self.h_now)
+            drho[near] -= p.mass[i] * W(r[near], self.h_now[near], self.kernel)
+        k = np.flatnonzero(drho)
+        if k.shape[0] == 0:
+            return 0.0
+        A = self.entropy[gas[k]]
+        rho = self._rho[k]
+        u0 = self.eos.u_from_entropy(A, rho)
+        u1 = self.eos.u_from_entropy(A, np.maximum(rho + drho[k], 1e-300))
+        return float(np.dot(p.mass[gas[k]], u1 - u0))
+
     def remove_particles(self, keep: np.ndarray) -> None:
         """Drop the particles where ``keep`` is False (accreted gas) from the gas arrays."""
         kg = keep[self.gas]
