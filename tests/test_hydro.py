@@ -395,3 +395,28 @@ def test_cullen_dehnen_alpha_rises_where_the_flow_converges():
     # with the Balsara switch alpha is the constant alpha_visc
     sph_b, _ = _converging_box("balsara", t_end=0.0025)
     assert np.all(sph_b._alpha == 1.0)
+
+
+def test_prediction_of_inactive_h_is_bounded():
+    """An inactive particle's h and rho are predicted as h exp(div v dt / 3): bounded to a
+    factor 2 in h (8 in rho), so gas stepping far beyond its Courant step (a fixed step, a
+    softened point mass's core) cannot send h to 1e-124 and rho to inf, which a 1e5-particle
+    disc did at t = 233 before the bound; inside the Courant step |div v| dt ~ C and the bound
+    never acts. And a density gone non-finite is an error naming its particle."""
+    from treesph.simulation import State
+
+    p = _gas_box()
+    sph = SPH(EOS.adiabatic(5 / 3), box=1.0)
+    sph.setup(p, mode="block")
+    h0 = sph._h.copy()
+    sph._divv[0] = -1e4  # converging far beyond anything a Courant step allows
+    sph._divv[1] = 1e4
+    sph._t_last[:] = -1.0
+    A = sph.entropy.copy()
+    active = np.arange(2, p.n)
+    sph.accelerations(State(p, p.vel, 0.0, {"entropy": A}), active)
+    assert sph.h_now[0] == pytest.approx(0.5 * h0[0], rel=1e-12)
+    assert sph.h_now[1] == pytest.approx(2.0 * h0[1], rel=1e-12)
+    sph._rho[5] = np.inf
+    with pytest.raises(ValueError, match="gas particle index 5"):
+        sph._check_density(np.array([5]), sph.gas, p, 0.0)

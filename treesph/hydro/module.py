@@ -42,6 +42,9 @@ _SWITCH = {"balsara": " + Balsara", "none": "", "disc": " (disc form: every pair
            "cullen_dehnen": " (max; Cullen & Dehnen switch)"}
 
 
+_LN2 = math.log(2.0)
+
+
 def alpha_ss(alpha_av, h, H):
     """The Shakura-Sunyaev alpha that the disc-form viscosity (``switch="disc"``) gives, for the
     M4 kernel: alpha_SS = alpha_AV <h_M> / (10 H) (Lodato & Price 2010, eq. 29-30; Price et al.
@@ -315,8 +318,13 @@ class SPH(ForceModule):
             dt = self.comoving.drift(self._t_last, np.full(ng, t))
         else:
             dt = t - self._t_last
-        h_pred = self._h * np.exp(self._divv * dt / 3.0)
-        rho_pred = self._rho * np.exp(-self._divv * dt)
+        # bounded: within its Courant step |div v| dt is ~C, so the bound (h at most doubled or
+        # halved by a prediction) only acts on gas stepping far beyond it, where the unbounded
+        # exponential sent h to 1e-124 (a 1e5 disc at a fixed step); the density loop then
+        # finds the true h from a sane guess
+        x = np.clip(self._divv * dt / 3.0, -_LN2, _LN2)
+        h_pred = self._h * np.exp(x)
+        rho_pred = self._rho * np.exp(-3.0 * x)
         pos = p.pos[gas]
         vel = state.vel[gas]
         mass = p.mass[gas]
@@ -361,6 +369,7 @@ class SPH(ForceModule):
         self._divv[ga] = divv_new
         self._curl[ga] = sel(curl_t)
         self._t_last[ga] = t
+        self._check_density(ga, gas, p, t)
         h_pred[ga] = self._h[ga]
         rho_pred[ga] = self._rho[ga]
         # EOS with predicted entropy
@@ -422,6 +431,21 @@ class SPH(ForceModule):
             dA[is_gas] = dA_g[ga]
             return acc, pot, {"entropy": dA}
         return acc, pot, {}
+
+    def _check_density(self, ga, gas, p, t):
+        """A non-finite h or rho (e.g. gas far beyond its Courant step) would poison every
+        neighbour's force: stop here, naming the particle where it starts."""
+        ok = np.isfinite(self._h[ga]) & np.isfinite(self._rho[ga]) & (self._rho[ga] > 0)
+        if ok.all():
+            return
+        j = int(ga[np.argmin(ok)])
+        i = int(gas[j])
+        raise ValueError(
+            f"hydro: the density of gas particle index {i} (id {int(p.ids[i])}) at t = {t!r} "
+            f"is not finite (h = {self._h[j]!r}, rho = {self._rho[j]!r}, position "
+            f"{p.pos[i].tolist()}); its steps are probably far longer than its Courant step "
+            f"(a fixed timestep, or gas falling into a softened point mass): use block "
+            f"timesteps or a smaller step, or a sink to take that gas")
 
     def _cullen_dehnen(self, ga, ddivv, dt, cs, *, divv=None, curl=None, h=None, vsig=None):
         """Cullen & Dehnen (2010) alpha of the active gas ga (their eq. 13-16).
