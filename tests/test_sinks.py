@@ -56,7 +56,8 @@ def _totals(sim, sk):
 def test_accretion_conserves_mass_momentum_and_angular_momentum_to_round_off():
     """Fixed steps (every pair kicked together), direct gravity, SPH: without sinks p and L
     are conserved to round-off; the accretion events (tens of them) must keep it so, the
-    sinks' spins included. Measured: |dP| ~ 1e-16, |dL| ~ 1e-17 over 59 events."""
+    sinks' spins included. Measured: |dP| = 1e-17, |dL| = 4e-19, |dm| = 1.6e-15 over 28
+    events (44 particles accreted)."""
     sim, sph, sk = _infall_sim()
     n0 = sim.particles.n
     m0, P0, L0 = _totals(sim, sk)
@@ -132,11 +133,8 @@ def test_accretion_criteria():
     """Bate, Bonnell & Price (1995): inside r_acc, bound, with less angular momentum than a
     circular orbit at r_acc, and most bound to this sink."""
     v_esc = math.sqrt(2 * (1 + 1e-3) / 0.05)
-    v_circ_racc = math.sqrt((1 + 1e-3) * 0.1) / 0.05  # tangential speed at r = 0.05 with j_acc
     assert _pair((0.05, 0, 0), (-0.5, 0, 0))[0].tolist() == [1]  # bound, radial
     assert _pair((0.05, 0, 0), (-1.01 * v_esc, 0, 0))[0].size == 0  # unbound
-    assert _pair((0.05, 0, 0), (0, 1.01 * v_circ_racc, 0))[0].size == 0 or \
-        1.01 * v_circ_racc > v_esc  # (angular momentum check below, where it binds)
     # bound but too much angular momentum: r = 0.09, v_t just above j_acc / r and below v_esc
     r = 0.09
     vt = 1.05 * math.sqrt((1 + 1e-3) * 0.1) / r
@@ -144,7 +142,7 @@ def test_accretion_criteria():
     assert _pair((r, 0, 0), (0, vt, 0))[0].size == 0
     assert _pair((r, 0, 0), (0, 0.95 * vt / 1.05, 0))[0].tolist() == [1]
     assert _pair((0.11, 0, 0), (0, 0, 0))[0].size == 0  # outside r_acc
-    assert _pair((0.05, 0, 0), (-1.5 * v_esc, 0, 0), check_bound=False)[0].tolist() == [2 - 1]
+    assert _pair((0.05, 0, 0), (-1.5 * v_esc, 0, 0), check_bound=False)[0].tolist() == [1]
     # two sinks at x = 0 and x = 0.15: a particle at x = 0.08 at rest relative to the first is
     # inside both; it goes to the one it is most bound to (the nearer, second one here)
     gone, sk, p = _pair((0.08, 0, 0), (0, 0, 0), sinks=((0, 0, 0), (0.15, 0, 0)))

@@ -59,6 +59,7 @@ from numba import prange
 
 from ._jit import njit
 from ._softening import SPLINE_SUPPORT_PER_EPS, plummer_pair, spline_pair
+from .gravity import direct_at
 from .simulation import ForceModule, State
 
 __all__ = ["Sinks", "SINK_TYPE", "DEFAULT_ETA"]
@@ -108,29 +109,6 @@ def _field_of_sinks(pos, targets, tsink, tmass, spos, smass, ssup, G, acc, pot, 
         acc[it, 2] = az
         pot[it] = p
         omega2[it] = w
-
-
-@njit(cache=True, parallel=True)
-def _field_on_sink(x, y, z, h, pos, mass, skip, G):
-    """The field at (x, y, z) of the particles j with skip[j] == False, each pair softened with
-    support h (a sink's field from the non-sinks): (ax, ay, az, pot)."""
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
-    p = 0.0
-    hinv = 1.0 / h if h > 0 else 1e300
-    for j in prange(pos.shape[0]):
-        if skip[j]:
-            continue
-        dx = x - pos[j, 0]
-        dy = y - pos[j, 1]
-        dz = z - pos[j, 2]
-        f, q = spline_pair(dx * dx + dy * dy + dz * dz, h, hinv)
-        ax += -G * mass[j] * f * dx
-        ay += -G * mass[j] * f * dy
-        az += -G * mass[j] * f * dz
-        p += G * mass[j] * q
-    return ax, ay, az, p
 
 
 @njit(cache=True)
@@ -274,13 +252,19 @@ class Sinks(ForceModule):
         for it in np.flatnonzero(tsink >= 0):
             k = tsink[it]
             i = active[it]
-            ax, ay, az, q = _field_on_sink(p.pos[i, 0], p.pos[i, 1], p.pos[i, 2], sup[k],
-                                           p.pos, p.mass, is_sink, self.G)
-            acc[it, 0] += ax
-            acc[it, 1] += ay
-            acc[it, 2] += az
+            a, q = self._field_at(p, p.pos[i], k, is_sink)
+            acc[it] += a
             pot[it] += q
         return acc, pot, w
+
+    def _field_at(self, p, x, k, skip):
+        """(acc (3,), pot) at the point x of the particles with skip False, every pair
+        softened with sink k's support (:func:`treesph.gravity.direct_at`: max(h_t, h_j)
+        with the sources' softening 0)."""
+        src = ~skip
+        a, q = direct_at(np.asarray(x, dtype=np.float64)[None, :], p.pos[src], p.mass[src], 0.0,
+                         target_softening=self.eps[k], G=self.G)
+        return a[0], float(q[0])
 
     def accelerations(self, state: State, active: np.ndarray):
         acc, pot, w = self._fields(state.particles, active)
@@ -312,11 +296,9 @@ class Sinks(ForceModule):
         s = self.sink_index(p)
         is_sink = p.ptype == SINK_TYPE
         # sink-other pairs once each, sink-sink pairs once each
-        sup = self._support()
         e_other = 0.0
         for k, i in enumerate(s):
-            e_other += p.mass[i] * _field_on_sink(p.pos[i, 0], p.pos[i, 1], p.pos[i, 2],
-                                                  sup[k], p.pos, p.mass, is_sink, self.G)[3]
+            e_other += p.mass[i] * self._field_at(p, p.pos[i], k, is_sink)[1]
         e_ss = _pair_sum(p.pos, p.mass, self._support_full(p), s, 0, self.G)
         return {"potential": e_other + e_ss, "internal": self.E_accreted}
 
@@ -394,7 +376,7 @@ class Sinks(ForceModule):
         s = self.sink_index(p)
         others = ~keep.copy()
         others[s] = True  # sinks separately
-        q = _field_on_sink(x[0], x[1], x[2], sup[k], p.pos, p.mass, others, self.G)[3]
+        q = self._field_at(p, x, k, others)[1]
         for k2, i2 in enumerate(s):
             if i2 == i or not keep[i2]:
                 continue
