@@ -1,6 +1,7 @@
 """One tree per step for both walks (issue 6 item 1): when every particle is gas, the SPH
 module builds its octree with the softening supports and the gravity walk reuses it; the run
-is bitwise the one with two trees, with half the builds."""
+is bitwise the one with two trees, with half the builds. (Gas with collisionless particles:
+tests/test_mixed_tree.py.)"""
 
 import numpy as np
 import pytest
@@ -53,14 +54,15 @@ def test_one_tree_serves_both_walks_bitwise(tmp_path, monkeypatch, adaptive):
         assert getattr(a.particles, key).tobytes() == getattr(b.particles, key).tobytes(), key
 
 
-def test_trees_are_not_shared_when_not_every_particle_is_gas(tmp_path):
+def test_trees_are_shared_when_not_every_particle_is_gas(tmp_path):
     from treesph.ics import make_ics
 
     p = make_ics("evrard", {"n": 300})
-    p.ptype[:10] = 1  # a few collisionless particles: the tree holds more than the gas
+    p.ptype[:10] = 1  # a few collisionless particles: the tree holds more than the gas, and
+    # the SPH walks visit its gas-holding nodes (tests/test_mixed_tree.py)
     sim = Simulation.from_config(_cfg(tmp_path), _particles=p)
-    assert [m.name for m in sim.modules] == ["self-gravity", "SPH"]
-    assert sim.modules[0].sph_tree is None
+    assert [m.name for m in sim.modules] == ["SPH", "self-gravity"]
+    assert sim.modules[1].sph_tree is sim.modules[0]
 
 
 def test_a_given_tree_must_fit_the_particles():

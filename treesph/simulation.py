@@ -215,7 +215,8 @@ class SelfGravity(ForceModule):
 
     name = "self-gravity"
     state_exclude = ("_src", "_src_n")
-    #: reuse the SPH module's tree when every particle is gas (the Simulation decides)
+    #: one tree per step: reuse the tree the SPH module builds over every particle (the
+    #: Simulation decides)
     share_tree = True
 
     def __init__(self, *, method: str = "tree", G: float = 1.0, theta: float = 0.5,
@@ -263,8 +264,8 @@ class SelfGravity(ForceModule):
         #: the SPH module whose h sets the gas softening (adaptive softening; the Simulation
         #: links it and puts SPH first, so that h is current when the tree is walked)
         self.sph = None
-        #: the SPH module whose tree this walk reuses (every particle gas: one tree per step;
-        #: set by the Simulation, which puts SPH first)
+        #: the SPH module whose tree (over every particle) this walk reuses: one tree per
+        #: step (set by the Simulation, which puts SPH first)
         self.sph_tree = None
         self.pm_grid = None if pm_grid is None else int(pm_grid)
         self.asmth = float(asmth)
@@ -291,23 +292,23 @@ class SelfGravity(ForceModule):
         self._src = None
 
     def tree_supports(self, p: Particles, h_gas=None) -> np.ndarray:
-        """Softening supports of the gas as this module's walk uses them (for the tree the
-        SPH module builds and this module reuses); ``h_gas``: the gas h when the softening
-        follows it (adaptive softening), else the particles' fixed softening."""
+        """Softening supports of every particle as this module's walk uses them (for the tree
+        the SPH module builds and this module reuses); ``h_gas``: the gas h when the gas
+        softening follows it (adaptive softening), else the particles' fixed softening."""
         from ._softening import SPLINE_SUPPORT_PER_EPS
 
+        eps = p.softening.copy()
         if self.adaptive_softening:
-            eps = h_gas / SPLINE_SUPPORT_PER_EPS  # what _adapt writes into the softening
-        else:
-            eps = p.softening[self.sph_tree.gas]
+            eps[self.sph_tree.gas] = h_gas / SPLINE_SUPPORT_PER_EPS  # what _adapt writes
         return _gravity._support(eps, self.kernel)
 
     def _shared_tree(self, state: State):
-        """The SPH module's tree of this evaluation, when it serves this walk too."""
+        """The SPH module's tree over every particle of this evaluation, when it serves this
+        walk too."""
         sph = self.sph_tree
         if sph is None or sph._tree is None or sph._tlast_eval != state.time:
             return None
-        return sph._tree.tree
+        return sph._tree.shared
 
     def _adapt(self, p: Particles) -> None:
         """Gas softening at h (Price & Monaghan 2007): eps = h / 2.8, the spline support h."""
@@ -645,10 +646,13 @@ class Simulation:
         return sk
 
     def _wire_shared_tree(self) -> None:
-        """One tree per step for both walks (DESIGN.md): when every particle is gas, the SPH
-        module comes before a tree self-gravity on open boundaries, and nothing is left out
-        of the tree, the SPH module builds its tree with the softening supports too and the
-        gravity walk reuses it (the same tree it would build: identical results)."""
+        """One tree per step for both walks (DESIGN.md; GADGET-2's one tree): when the SPH
+        module comes before a tree self-gravity on open boundaries and nothing is left out of
+        the gravity tree, the SPH module builds the tree over every particle with the
+        softening supports and the gravity walk reuses it (the same tree it would build:
+        identical gravity). Every particle gas: that tree is the SPH tree itself; gas with
+        collisionless particles: the SPH walks use its gas-holding nodes
+        (:meth:`treesph.hydro.sph.GasTree.within`)."""
         sgs = [m for m in self.modules if isinstance(m, SelfGravity)]
         sphs = [m for m in self.modules if hasattr(m, "adaptive_G")]
         if len(sgs) != 1 or len(sphs) != 1:
@@ -656,7 +660,7 @@ class Simulation:
         sg, sph = sgs[0], sphs[0]
         if not (sg.share_tree and sg.method == "tree" and sg.box is None and
                 not sg.exclude_types and self.modules.index(sph) < self.modules.index(sg)
-                and not np.any(sph.box > 0) and np.all(self.particles.ptype == 0)):
+                and not np.any(sph.box > 0)):
             return
         sg.sph_tree = sph
         sph.share_tree = sg
@@ -757,10 +761,10 @@ class Simulation:
         if hy.enabled:
             sph = _make_sph(cfg, particles, where)
             share = (g.enabled and g.method == "tree" and gbox is None and hy.box is None
-                     and not cfg.sinks.enabled and bool(np.all(particles.ptype == 0)))
+                     and not cfg.sinks.enabled)
             if g.enabled and (g.adaptive_softening or share):
-                # SPH first: its density sets h before the tree is walked with it, and (all
-                # particles gas) its tree serves the gravity walk too
+                # SPH first: its density sets h before the tree is walked with it, and its
+                # tree (over every particle) serves the gravity walk too
                 modules.insert(0, sph)
             else:
                 modules.append(sph)

@@ -45,7 +45,7 @@ from numba import prange
 
 from .._jit import njit
 from ..kernels import kernel_df, kernel_id, kernel_sigma
-from ..tree import build_octree
+from ..tree import Octree, build_octree
 from .sph import GasTree
 
 __all__ = ["adaptive_softening_terms", "dphi_dh", "softening_correction", "softening_self_energy",
@@ -220,6 +220,25 @@ def softening_self_energy(mass, h, G: float = 1.0) -> float:
     return float(-0.5 * G * np.sum(m * m * (14.0 / 5.0) / hh))
 
 
+def _others_tree(others, L):
+    """The octree over ``others`` = (pos, mass), wrapped into the periodic box (None if
+    empty)."""
+    opos, omass = others
+    opos = np.array(opos, dtype=np.float64)  # a copy: wrapped below
+    if opos.ndim != 2 or opos.shape[1] != 3:
+        raise ValueError(f"adaptive softening: others' positions must have shape (M, 3), "
+                         f"got {opos.shape}")
+    if not opos.shape[0]:
+        return None
+    if not np.all(np.isfinite(opos)):
+        raise ValueError("adaptive softening: others' positions must be finite")
+    omass = _per_particle("others' mass", omass, opos.shape[0])
+    for a in range(3):
+        if L[a] > 0:  # into [0, L) like the gas, for the minimum-image gaps
+            opos[:, a] = np.mod(opos[:, a], L[a])
+    return build_octree(opos, omass)
+
+
 def adaptive_softening_terms(gas_tree: GasTree, mass, h, rho, omega, *, active=None,
                              G: float = 1.0, kernel: str = "cubic", others=None,
                              clamped=None):
@@ -230,8 +249,10 @@ def adaptive_softening_terms(gas_tree: GasTree, mass, h, rho, omega, *, active=N
     h, rho, omega: every gas particle's support, density and grad-h term at this time (the
     converged values of :func:`treesph.hydro.sph.density`; inactive ones predicted). The gas
     softening supports are these h. ``kernel``: the SPH kernel of rho and Omega.
-    ``others``: optional ``(pos (M, 3), mass (M,))`` of non-gas particles; with the mean pair
-    rule they enter zeta (their interaction with gas particle i depends on h_i).
+    ``others``: optional ``(pos (M, 3), mass (M,))`` of non-gas particles, or an octree over
+    them (e.g. :func:`treesph.tree.subtree.subset_tree` of the run's one tree; positions
+    inside the periodic box where there is one); with the mean pair rule they enter zeta
+    (their interaction with gas particle i depends on h_i).
     ``clamped``: optional bool mask of particles whose h does not follow rho (density status
     3 or 4, clamped at h_min / h_max): dh/drho = 0, so their zeta is 0.
     Sets the tree's h (as :func:`treesph.hydro.sph.hydro_forces` does).
@@ -268,19 +289,8 @@ def adaptive_softening_terms(gas_tree: GasTree, mass, h, rho, omega, *, active=N
     softening_zeta(t.x, t.y, t.z, h_t, t.child, t.next, t.start, t.count, t.bmin, t.bmax,
                    t.x, t.y, t.z, m_t, L[0], L[1], L[2], dsum)
     if others is not None:
-        opos, omass = others
-        opos = np.array(opos, dtype=np.float64)  # a copy: wrapped below
-        if opos.ndim != 2 or opos.shape[1] != 3:
-            raise ValueError(f"adaptive softening: others' positions must have shape (M, 3), "
-                             f"got {opos.shape}")
-        if opos.shape[0]:
-            if not np.all(np.isfinite(opos)):
-                raise ValueError("adaptive softening: others' positions must be finite")
-            omass = _per_particle("others' mass", omass, opos.shape[0])
-            for a in range(3):
-                if L[a] > 0:  # into [0, L) like the gas, for the minimum-image gaps
-                    opos[:, a] = np.mod(opos[:, a], L[a])
-            ot = build_octree(opos, omass)
+        ot = others if isinstance(others, Octree) else _others_tree(others, L)
+        if ot is not None:
             extra = np.empty(n)
             softening_zeta(t.x, t.y, t.z, h_t, ot.child, ot.next, ot.start, ot.count, ot.bmin,
                            ot.bmax, ot.x, ot.y, ot.z, ot.mass, L[0], L[1], L[2], extra)

@@ -5,7 +5,10 @@ What one force evaluation does (GADGET-2's order, Springel 2005 sec. 5):
 1. every gas particle's position is at the current time; inactive particles' entropy, density
    and h are *predicted* (A from the integrator's kick rate; rho <- rho exp(-div v dt),
    h <- h exp(div v dt / 3), as GADGET-2's drift does);
-2. one octree over the gas; density and h iteration for the active gas (:mod:`.density`);
+2. one octree over the gas (with a tree self-gravity on open boundaries: the octree over
+   every particle, which the gravity walk then reuses, the SPH walks visiting its gas-holding
+   nodes only: :meth:`.sph.GasTree.within`); density and h iteration for the active gas
+   (:mod:`.density`);
 3. pressure and sound speed from the EOS (:mod:`.eos`), the Balsara switch from div v and
    curl v; accelerations and entropy rates of the active gas (:mod:`.forces`);
 4. the Courant step dt = 2 C h / v_sig (GADGET-2's form of CourantFac, h the support);
@@ -29,7 +32,9 @@ from numba import prange
 from .._jit import njit
 from ..kernels import DEFAULT_NGB, kernel_id
 from ..simulation import ForceModule, State
+from ..tree import build_octree
 from ..tree.neighbours import distances2, gather_candidates, group_reach, images_exact
+from ..tree.subtree import subset_tree
 from .eos import EOS
 from .sph import GasTree, _run_density, hydro_forces, scratch
 
@@ -152,9 +157,9 @@ class SPH(ForceModule):
     #: G of the self-gravity when the gas softening follows h (set by the Simulation for
     #: gravity.adaptive_softening): the module then adds Price & Monaghan's correction force
     adaptive_G = None
-    #: set by the Simulation when the self-gravity's particles are exactly the gas: the
-    #: SelfGravity module whose softening supports go into this module's tree, which its walk
-    #: then reuses (one tree per step for both walks)
+    #: set by the Simulation for a tree self-gravity on open boundaries: the SelfGravity
+    #: module whose softening supports go into this module's tree over every particle, which
+    #: its walk then reuses (one tree per step for both walks)
     share_tree = None
 
     def __init__(self, eos: EOS, *, kernel: str = "cubic", n_ngb: float | None = None,
@@ -331,9 +336,16 @@ class SPH(ForceModule):
         sg = self.share_tree
         if sg is None:
             gt = GasTree(pos, mass, h_pred, box=self.box)
-        else:
+        elif ng == p.n:
+            # every particle gas: the gas tree is the gravity tree
             gt = GasTree(pos, mass, h_pred, box=self.box, leaf_size=sg.leaf_size,
                          soft=sg.tree_supports(p, h_pred))
+        else:
+            # gas and collisionless: the gravity tree over everyone; the SPH walks visit its
+            # gas-holding nodes only (GADGET-2's one tree)
+            full = build_octree(p.pos, p.mass, sg.tree_supports(p, h_pred),
+                                leaf_size=sg.leaf_size)
+            gt = GasTree.within(full, self._gas_index >= 0, h_pred, box=self.box)
         self._tree = gt
         # density for the active gas
         n = ng
@@ -411,7 +423,8 @@ class SPH(ForceModule):
             hubble_w=hub_w)
         self.h_now = h_pred
         if sg is not None and sg.adaptive_softening:
-            gt.set_soft(gt.tree_order(sg.tree_supports(p, h_pred)))  # the h of this step
+            # the h of this step
+            gt.set_soft(gt.shared.to_tree_order(sg.tree_supports(p, h_pred)))
         if self.adaptive_G is not None:
             acc_g += self._softening_correction(gt, p, mass, h_pred, rho_pred, act,
                                                 gt.caller_order(status_t))
@@ -534,8 +547,14 @@ class SPH(ForceModule):
         gravity of gas softened at h; treesph.hydro.gravsoft)."""
         from .gravsoft import adaptive_softening_terms
 
-        others = np.flatnonzero((p.ptype != 0) & (p.ptype != 5))  # sinks: their own module
-        oth = (p.pos[others], p.mass[others]) if others.shape[0] else None
+        keep = (p.ptype != 0) & (p.ptype != 5)  # sinks: their own module
+        oth = None
+        if keep.any():
+            if gt.shared is not gt.tree:
+                # the run's one tree, restricted to these particles (no second build)
+                oth = subset_tree(gt.shared, keep)
+            else:
+                oth = (p.pos[keep], p.mass[keep])
         clamped = act & ((status == 3) | (status == 4))
         _zeta, corr = adaptive_softening_terms(gt, mass, h, rho, self._omega, active=act,
                                                G=self.adaptive_G, kernel=self.kernel,

@@ -17,6 +17,7 @@ from .._jit import njit
 from ..kernels import DEFAULT_NGB, KERNELS, kernel_id
 from ..tree import build_octree
 from ..tree.neighbours import group_boxes
+from ..tree.subtree import subset_tree
 from .density import density_kernel
 from .forces import force_kernel
 
@@ -76,7 +77,8 @@ class GasTree:
     """The octree over gas particles with its walk groups (one per force evaluation).
 
     ``pos`` (N, 3) inside the periodic box where there is one; ``h`` the current supports
-    (node hmax is refreshed by :meth:`set_h`).
+    (node hmax is refreshed by :meth:`set_h`). :meth:`within` makes one from a tree over
+    every particle of a run (gas and collisionless), which :attr:`shared` then holds.
     """
 
     def __init__(self, pos, mass, h, *, box=None, leaf_size: int = 16,
@@ -86,6 +88,46 @@ class GasTree:
         self.box = check_box(box)
         _check_inside(pos, self.box)
         self.tree = build_octree(pos, mass, soft, h, leaf_size=leaf_size)
+        #: the tree the gravity walk may reuse: this one, or (:meth:`within`) the tree over
+        #: every particle whose gas this one is
+        self.shared = self.tree
+        self._sel = None  # tree order of shared -> whether gas (within)
+        self._finish(group_size)
+
+    @classmethod
+    def within(cls, tree, is_gas, h, *, box=None, group_size: int = DEFAULT_GROUP):
+        """The gas tree inside ``tree``, an octree over every particle of a run (gas and
+        collisionless, as :func:`treesph.tree.build_octree` built it for the gravity walk):
+        its gas-holding nodes with the gas's own bounding boxes and hmax
+        (:func:`treesph.tree.subtree.subset_tree`), so that the SPH walks visit gas only.
+
+        ``is_gas`` (N,) bool in the caller's order of ``tree``; ``h`` (N_gas,) the gas
+        supports, in the caller's order restricted to the gas (as every array this object
+        takes and returns).
+        """
+        self = cls.__new__(cls)
+        self.box = check_box(box)
+        is_gas = np.asarray(is_gas, dtype=np.bool_)
+        if is_gas.shape != (tree.n_particles,):
+            raise ValueError(f"GasTree.within: is_gas must have shape ({tree.n_particles},), "
+                             f"got {is_gas.shape}")
+        ng = int(np.count_nonzero(is_gas))
+        h = np.asarray(h, dtype=np.float64)
+        if h.shape != (ng,):
+            raise ValueError(f"GasTree.within: h must hold the {ng} gas supports, got shape "
+                             f"{h.shape}")
+        self._sel = np.ascontiguousarray(is_gas[tree.perm])
+        sub = subset_tree(tree, is_gas)
+        hs = sub.to_tree_order(h)
+        sub.hsml[:] = hs
+        _refresh_hmax(sub.start, sub.count, sub.child, sub.next, sub.hsml, sub.hmax)
+        _check_inside(np.stack([sub.x, sub.y, sub.z], axis=1), self.box)
+        self.tree = sub
+        self.shared = tree
+        self._finish(group_size)
+        return self
+
+    def _finish(self, group_size):
         t = self.tree
         self.gstart, self.gend = t.groups(group_size)
         ng = self.gstart.shape[0]
@@ -98,11 +140,16 @@ class GasTree:
         per = self.box[self.box > 0]
         self.hlimit = 0.5 * float(per.min()) * (1.0 - 1e-12) if per.size else np.inf
 
-    def set_soft(self, soft_tree):
-        """New softening supports (tree order) and the nodes' softmax (adaptive softening)."""
-        t = self.tree
-        t.soft[:] = soft_tree
+    def set_soft(self, soft_shared):
+        """New softening supports (tree order of :attr:`shared`, every particle) and the
+        nodes' softmax (adaptive softening)."""
+        t = self.shared
+        t.soft[:] = soft_shared
         _refresh_hmax(t.start, t.count, t.child, t.next, t.soft, t.softmax)
+        if self._sel is not None:
+            s = self.tree
+            s.soft[:] = soft_shared[self._sel]
+            _refresh_hmax(s.start, s.count, s.child, s.next, s.soft, s.softmax)
 
     def set_h(self, h_tree):
         self.h[:] = h_tree
