@@ -102,6 +102,51 @@ def test_sod_energy_conserved(sod_res):
     assert abs(sod_res["summary"].energy_error) < 1e-3
 
 
+def _momentum_ratio(summary):
+    """max_t |sum m v| over sum m|v| at the end, from a run's diagnostics and last snapshot."""
+    d = common.read_diagnostics(summary.diagnostics)
+    p = np.sqrt(d["p_x"] ** 2 + d["p_y"] ** 2 + d["p_z"] ** 2)
+    gas = common.load_gas(summary.snapshots[-1])
+    return float(np.max(p)) / float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
+
+
+def test_sod_momentum_block_steps(sod_res):
+    # The periodic tube holds two interfaces that are mirror images, and the pair forces are
+    # antisymmetric, so the total momentum stays at round-off even with block steps (measured
+    # |p| / sum m|v| = 1.1e-14; one fixed step for everyone: 9e-15). 1e-12 (as for Sedov)
+    # allows the summation order of the run's steps; a force that is not antisymmetric, or a
+    # kick given to one side of a pair only, gives far more. (Without such a symmetry, pairs in
+    # different bins are kicked at different times and exchange momentum at the leapfrog's
+    # truncation order, as in GADGET-2, SWIFT and Phantom with individual steps.)
+    assert _momentum_ratio(sod_res["summary"]) < 1e-12
+
+
+def _momentum_change_ratio(summary):
+    """max_t |p(t) - p(0)| over sum m|v| at the end."""
+    d = common.read_diagnostics(summary.diagnostics)
+    dp = np.sqrt(sum((d[k] - d[k][0]) ** 2 for k in ("p_x", "p_y", "p_z")))
+    gas = common.load_gas(summary.snapshots[-1])
+    return float(np.max(dp)) / float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
+
+
+@pytest.mark.parametrize("mode", ["fixed", "block"])
+def test_sod_momentum_without_symmetry(mode, tmp_path):
+    # A left state moving at v_L = 0.3 breaks the mirror symmetry of the two interfaces.
+    # With one fixed step for every particle each pair is kicked together with antisymmetric
+    # forces: the momentum stays at round-off (measured 7.3e-14; 1e-12 allows 40 steps'
+    # summation order). With block steps a pair in different bins is kicked at different times
+    # with forces evaluated at different times, so it exchanges momentum (measured 3.8e-5 of
+    # sum m|v| by t = 0.1), as in GADGET-2 and Phantom with individual steps; 2e-4 (5x) bounds
+    # it, so a kick given to one side of a pair only (~1e-2) would fail.
+    steps = (["timestepping.mode=fixed", "timestepping.dt_fixed=0.0025",
+              "timestepping.dt_max=0.0025"] if mode == "fixed" else [])
+    summary, _ = common.run_problem(
+        PROBLEMS / "sod.toml",
+        [f"ics.params.n={SOD_N}", "ics.params.v_L=0.3", "timestepping.t_end=0.1",
+         "output.times=[0.1]"] + steps, tmp_path)
+    assert _momentum_change_ratio(summary) < (1e-12 if mode == "fixed" else 2e-4)
+
+
 # ---------------------------------------------------------------------------------- Sedov
 
 # n = 12 (6912 particles), t = 0.05 (R = 0.347 < box/2). dt_max = t_end lets the cold gas
@@ -165,7 +210,7 @@ def test_sedov_momentum(sedov_res):
     # 1e-12 (~5000 epsilon) allows for the summation order of ~100 steps' parallel sums; a
     # force that is not antisymmetric, or a kick applied to one side of a pair only in a
     # symmetric set-up, gives far more. (Without the symmetry, block steps themselves exchange
-    # momentum across time levels: Sod keeps |p| / sum m|v| ~ 1e-9; shared steps give 6e-16.)
+    # momentum across time levels at the leapfrog's truncation order.)
     d = common.read_diagnostics(s.diagnostics)
     p = np.sqrt(d["p_x"] ** 2 + d["p_y"] ** 2 + d["p_z"] ** 2)
     gas = common.load_gas(s.snapshots[-1])
