@@ -60,6 +60,7 @@ SIGMA_TOL = 0.10  # the requirement: Sigma within 10 % of its initial profile (i
 LZ_TOL = 1e-4  # the requirement: L_z conserved to 1e-4
 ORBITS_REQUIRED = 20  # ... over at least 20 orbits at R_out
 EDGE = 0.2  # interior: [R_in + EDGE (R_out - R_in), R_out - EDGE (R_out - R_in)]
+VISC_FACTORS = (1.0, 1.6)  # nu of the linear calibration, and the ~1.6x the SPH ring measured
 NBINS = 24  # annuli over [R_in, R_out] (plus the same width outside, to show the edges)
 
 
@@ -178,15 +179,14 @@ def annuli(gas, edges) -> dict:
 
 
 def sigma_initial(R, s):
-    """The ICs' Sigma(R) of a ``disc``: Sigma_0 (R / R_in)^-p inside [R_in, R_out], 0 outside."""
-    R = np.asarray(R, dtype=np.float64)
-    Ri, Ro, p = s["R_in"], s["R_out"], s["p"]
-    if abs(2.0 - p) < 1e-12:
-        integral = Ri * Ri * math.log(Ro / Ri)
-    else:
-        integral = Ri ** p * (Ro ** (2.0 - p) - Ri ** (2.0 - p)) / (2.0 - p)
-    s0 = s["M_disc"] / (2.0 * math.pi * integral)
-    return np.where((R >= Ri) & (R <= Ro), s0 * (R / Ri) ** (-p), 0.0)
+    """The ICs' Sigma(R) of a ``disc``: Sigma_0 (R / R_in)^-p inside [R_in, R_out] (times the
+    rounded edges' tanh steps with ``edge_width`` > 0), 0 outside (treesph.ics.disc.disc_sigma
+    with the run's parameters)."""
+    from treesph.ics.disc import disc_sigma
+
+    keys = ("M_disc", "R_in", "R_out", "p", "cs0", "R0", "q", "M", "softening", "G")
+    return disc_sigma(R, edge_width=float(s.get("edge_width") or 0.0),
+                      **{k: float(s[k]) for k in keys})
 
 
 def _bin_average_initial(edges, s, k=64):
@@ -198,6 +198,53 @@ def _bin_average_initial(edges, s, k=64):
         w = r
         out[i] = np.sum(sigma_initial(r, s) * w) / np.sum(w)
     return out
+
+
+def viscous_reference(res, factor: float = 1.0, cells: int = 1600) -> dict:
+    """Sigma(R, t) that the calibrated viscosity alone would give from the initial profile:
+    the thin-disc diffusion equation (Lynden-Bell & Pringle 1974; treesph.exact.ring's
+    Crank-Nicolson solver, zero torque at R = 0, zero flux at 3 R_out) with
+    nu(R) = factor alpha_SS(R) c_s(R) H(R), alpha_SS from the first snapshot's <h> per
+    annulus (clamped beyond the disc), averaged over the analysis annuli like the initial
+    profile. This is the change the physics of the problem asks for: the edges spread
+    viscously even in an exact solution, so a deviation from the initial profile that
+    matches it is not a numerical error. ``factor`` = 1 is the linear calibration; the SPH
+    ring measured ~1.6 times it (docs/disc.md)."""
+    from treesph.exact.ring import evolve_viscous, sqrt_grid
+
+    s = res["setup"]
+    rows = res["_rows"]
+    a0 = rows[0]["alpha_ss"]
+    if a0 is None:
+        raise ValueError("viscous_reference needs the disc-form viscosity (alpha_SS)")
+    R = rows[0]["annuli"]["R"]
+    ok = (rows[0]["annuli"]["count"] > 0) & np.isfinite(a0)
+    Ra, aa = R[ok], a0[ok]
+
+    def nu(r):
+        return factor * np.interp(r, Ra, aa) * sound_speed(r, s) * scale_height(r, s)
+
+    edges = sqrt_grid(0.0, 3.0 * s["R_out"], cells)
+    times = [float(t) for t in res["snapshot_times"]]
+    sol = evolve_viscous(edges, lambda r: sigma_initial(r, s), nu, times[1:])
+    bins = res["edges"]
+    out = [res["_sig_ref"]]
+    k = 64
+    for j in range(len(times) - 1):
+        avg = np.empty(bins.size - 1)
+        for i in range(bins.size - 1):
+            r = np.linspace(bins[i], bins[i + 1], k + 1)
+            r = 0.5 * (r[1:] + r[:-1])
+            avg[i] = np.sum(np.interp(r, sol.R, sol.sigma[j]) * r) / np.sum(r)
+        out.append(avg)
+    inner = res["_inner"]
+    sig0 = res["_sig_ref"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phys = [float(np.nanmax(np.abs(v[inner] / sig0[inner] - 1.0))) for v in out]
+        sph = [float(np.nanmax(np.abs(r["annuli"]["sigma"][inner] / v[inner] - 1.0)))
+               for r, v in zip(rows, out)]
+    return {"factor": factor, "sigma": out, "viscous_change_interior": phys,
+            "sph_vs_viscous_interior": sph}
 
 
 def snapshots_of(run_dir) -> list[str]:
@@ -287,6 +334,10 @@ def analyse(run_dir, edge: float = EDGE, nbins: int = NBINS) -> dict:
                           "pass": bool(sig_ok and lz_ok and long_ok)}
     res["_rows"], res["_diag"], res["_sig_ref"], res["_H"] = rows, d, sig_ref, H
     res["_inner"] = inner
+    if s["switch"] == "disc" and s["alpha_visc"] > 0:
+        res["_visc"] = [viscous_reference(res, f) for f in VISC_FACTORS]
+        res["viscous_reference"] = [{k: v for k, v in vr.items() if k != "sigma"}
+                                    for vr in res["_visc"]]
     return res
 
 
@@ -302,6 +353,12 @@ def _print(res) -> None:
                         res["sigma_max_rel_dev_vs_snapshot0"]):
         print(f"    t = {t:9.4g} ({t / res['P_out']:5.2f} orbits): {d:.4f} against the "
               f"profile, {d0:.4f} against snapshot 0")
+    for vr in res.get("viscous_reference", []):
+        print(f"  viscous spreading alone (1D, nu = {vr['factor']:g} x the calibration): "
+              f"largest |Sigma_visc / Sigma_initial - 1| there "
+              + ", ".join(f"{d:.4f}" for d in vr["viscous_change_interior"][1:])
+              + "; SPH against it "
+              + ", ".join(f"{d:.4f}" for d in vr["sph_vs_viscous_interior"][1:]))
     print(f"  L_z: max |L_z(t)/L_z(0) - 1| = {res['Lz_max_rel_change']:.3e} (final "
           f"{res['Lz_final_rel_change']:+.3e}; diagnostics rows)")
     a0, a1 = res["alpha_ss_initial"], res["alpha_ss_final"]
@@ -356,6 +413,12 @@ def plot(res, path) -> None:
     for j, r in enumerate(rows[1:], 1):
         ax.plot(R, r["dev"], ".-", ms=3, lw=0.8, color=cmap(j / max(1, len(rows) - 1)),
                 label=f"{r['orbits_out']:.1f} orbits: max {r['max_dev']:.3f}")
+    for vr in res.get("_visc", [])[:1]:
+        for j, v in enumerate(vr["sigma"][1:], 1):
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ax.plot(R, v / res["_sig_ref"] - 1.0, ":", lw=1.0,
+                        color=cmap(j / max(1, len(rows) - 1)))
+        ax.plot([], [], "k:", lw=1.0, label="viscous spreading alone (1D, calibrated nu)")
     ax.axhspan(-SIGMA_TOL, SIGMA_TOL, color="C2", alpha=0.1, label="±10 %")
     ax.axvspan(res["edges"][0], lo, color="0.9")
     ax.axvspan(hi, res["edges"][-1], color="0.9")

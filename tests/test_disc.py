@@ -35,7 +35,8 @@ from treesph.external import PointMass
 from treesph.hydro.eos import EOS
 from treesph.hydro.module import SPH
 from treesph.ics import make_ics
-from treesph.ics.disc import disc, disc_scale_height, ring, vertical_profile_integral
+from treesph.ics.disc import (disc, disc_scale_height, disc_sigma, ring,  # noqa: E402
+                              vertical_profile_integral)
 from treesph.simulation import Simulation, State
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -212,14 +213,48 @@ def test_disc_ics_sample_the_profile():
         np.testing.assert_allclose(ratio, np.exp(-ph / (0.05 * R ** -0.25) ** 2), rtol=1e-12)
 
 
-@pytest.mark.parametrize("q", [0.25, 0.0])
-def test_disc_rotation_is_the_pressure_corrected_equilibrium(q):
+def test_rounded_edges_sample_their_profile():
+    # edge_width = 2: tanh steps of width 2 H at both edges, the disc cut 3 widths beyond
+    n, k = 40000, 2.0
+    p = disc(n, sampling="quasi", seed=4, edge_width=k)
+    R, _, _ = _cyl(p)
+    H = disc_scale_height(np.array([1.0, 2.5]), cs0=0.05, q=0.25, softening=0.1)
+    lo, hi = 1.0 - 3 * k * H[0], 2.5 + 3 * k * H[1]
+    assert R.min() >= lo and R.max() <= hi
+    assert R.min() < lo + 0.02 and R.max() > hi - 0.05  # the tails are populated
+    assert p.mass.sum() == pytest.approx(0.01, rel=1e-12)
+    # the half-height points stay at R_in and R_out: there Sigma R / (Sigma R)_middle is 1/2
+    # times the other edge's step (S(x) = (1 + tanh x) / 2 at x = distance / width)
+    w_in, w_out = k * H
+    S = lambda x: 0.5 * (1 + math.tanh(x))  # noqa: E731
+    s = disc_sigma(np.array([1.0, 2.5, 1.75]), edge_width=k) * np.array([1.0, 2.5, 1.75])
+    mid = s[2] / (S(0.75 / w_in) * S(0.75 / w_out))
+    assert s[0] / mid == pytest.approx(0.5 * S(1.5 / w_out), rel=1e-12)
+    assert s[1] / mid == pytest.approx(0.5 * S(1.5 / w_in), rel=1e-12)
+    # stratified sampling: the mass in each annulus matches the integral of disc_sigma to a
+    # particle or two (measured <= 1)
+    edges = np.linspace(lo, hi, 41)
+    counts = np.histogram(R, bins=edges)[0]
+    expect = np.array([quad(lambda r: 2 * math.pi * r * disc_sigma(np.array([r]),
+                                                                   edge_width=k)[0],
+                            a, b, epsrel=1e-10)[0] for a, b in zip(edges[:-1], edges[1:])])
+    assert np.all(np.abs(counts - expect / 0.01 * n) <= 2.0), counts - expect / 0.01 * n
+    # sharp edges are the default and the same as edge_width = 0
+    np.testing.assert_array_equal(disc(500, seed=1).pos, disc(500, seed=1, edge_width=0).pos)
+
+
+@pytest.mark.parametrize("q, edge_width", [(0.25, 0.0), (0.0, 0.0), (0.25, 2.0)])
+def test_disc_rotation_is_the_pressure_corrected_equilibrium(q, edge_width):
     """v_phi^2 = R dPhi/dR + (R / rho) dP/dR, both sides by centred finite differences of the
-    analytic potential and of P = c_s^2 rho with rho from the potential by quadrature
-    (independent of the ICs' closed form); measured to 1.1e-10, asserted to 1e-7 (the
-    differences' truncation and the quadrature)."""
-    p = disc(400, q=q, seed=3)
+    analytic potential and of P = c_s^2 rho with rho from the potential by quadrature and
+    Sigma from disc_sigma (independent of the ICs' closed form, including the rounded edges'
+    d ln Sigma / d ln R); measured to 1.1e-10, asserted to 1e-7 (the differences' truncation
+    and the quadrature)."""
+    p = disc(400, q=q, seed=3, edge_width=edge_width)
     R, z, vphi = _cyl(p)
+
+    def sigma(r):
+        return float(disc_sigma(np.array([r]), q=q, edge_width=edge_width)[0])
 
     def phi(r, zz):
         return -1.0 / math.sqrt(r * r + zz * zz + 0.01)
@@ -234,7 +269,7 @@ def test_disc_rotation_is_the_pressure_corrected_equilibrium(q):
                     epsabs=0, epsrel=1e-12)[0]
 
     def lnP(r, zz):
-        return math.log(cs2(r) / r / column(r)) - (phi(r, zz) - phi(r, 0)) / cs2(r)
+        return math.log(cs2(r) * sigma(r) / column(r)) - (phi(r, zz) - phi(r, 0)) / cs2(r)
 
     errs = []
     for i in range(0, 400, 20):
@@ -291,8 +326,8 @@ def test_disc_ics_are_in_radial_and_vertical_equilibrium(disc_forces):
     # vertical: the SPH pressure's pull over the column against gravity's, sum m a_z z: the
     # kernel (support h ~ 2.2 H here) smooths the density across the disc, so the SPH
     # pressure gradient is short of the continuum one: measured 0.89 .. 0.95 (quasi sampling,
-    # N = 8000, seeds 1 and 2); asserted 0.75 .. 1.05. A disc set up at half (twice) the right thickness
-    # is off by a factor 4 (1/4).
+    # N = 8000, seeds 1 and 2); asserted 0.75 .. 1.05. A disc set up at half (twice) the right
+    # thickness is off by a factor 4 (1/4).
     for lo, hi in ((1.3, 1.6), (1.6, 1.9), (1.9, 2.2)):
         s = (R > lo) & (R < hi)
         ratio = np.sum(a_sph[s, 2] * z[s]) / np.sum(-a_ext[s, 2] * z[s])
@@ -342,6 +377,8 @@ def test_ring_ics_sample_the_green_function():
     (lambda: disc(100, kernel="gauss"), "kernel"),
     (lambda: disc(100, seed=-1), "seed must be an integer >= 0"),
     (lambda: disc(100, cs0=0.8), "pressure gradient exceeds gravity"),
+    (lambda: disc(100, edge_width=-1.0), "edge_width: expected a finite number >= 0"),
+    (lambda: disc(100, edge_width=8.0), "rounds the inner edge down to"),
     (lambda: ring(100, tau0=0.9), "tau0 = 0.9 must be <= 0.5"),
     (lambda: ring(100, width=0.1), "width is for profile = 'gaussian'"),
     (lambda: ring(100, profile="gaussian", width=2.0), "too large"),
@@ -437,6 +474,13 @@ def test_short_disc_run_keeps_its_surface_density_and_angular_momentum(tmp_path)
     # 10 %. A disc out of equilibrium fails both (v_phi 10 % low: it falls in by ~20 % of R).
     assert res["sigma_max_rel_dev_interior"][-1] < 0.25, res["sigma_max_rel_dev_interior"]
     assert abs(m1 / m0 - 1.0) < 0.10, m1 / m0
+    # the viscous reference (analysis/disc.py: the 1D thin-disc equation with the calibrated
+    # nu from the run's own <h>): at t = 0 it is the initial profile, and in 2 inner orbits
+    # the edges' viscous spreading (~sqrt(12 nu t) ~ 0.1 here) barely reaches the interior
+    # (measured 0.0043; 0.02 bounds it)
+    vr = res["viscous_reference"][0]
+    assert vr["factor"] == 1.0 and vr["viscous_change_interior"][0] < 1e-12
+    assert vr["viscous_change_interior"][-1] < 0.02, vr
     # L_z: one fixed step for every particle (the problem's timestepping), central pair forces
     # and a central potential: round-off, measured 4e-15 over 256 steps; bound 1e-12
     assert res["Lz_max_rel_change"] < 1e-12, res["Lz_max_rel_change"]

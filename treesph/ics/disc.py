@@ -9,7 +9,10 @@ mass M_gas / n.
 
 Structure (continuum equilibrium, exact for this potential and EOS):
 
-- Surface density: ``disc``: Sigma ∝ R^-p for R_in <= R <= R_out (sharp edges);
+- Surface density: ``disc``: Sigma ∝ R^-p for R_in <= R <= R_out (sharp edges), or with
+  ``edge_width = k > 0`` rounded edges, Sigma ∝ R^-p S((R - R_in) / w_in) S((R_out - R) / w_out),
+  S(x) = (1 + tanh x) / 2, w = k H at each edge, cut at 3 w beyond each edge (S = 0.0025):
+  R_in and R_out stay the half-height points (:func:`disc_sigma`);
   ``ring``: a Gaussian exp(-(R - R_ring)^2 / (2 w^2)), or the Lynden-Bell & Pringle (1974)
   spreading ring at a small tau0 (:func:`treesph.exact.ring.ring_sigma`), cut where it falls
   below 1e-6 of its peak. Radii are drawn from the tabulated cumulative mass.
@@ -56,7 +59,8 @@ from ..particles import Particles
 from .hydro import support_radius
 from .._checks import positive as _positive, nonnegative as _nonnegative, real as _real
 
-__all__ = ["disc", "ring", "disc_sound_speed", "disc_scale_height", "vertical_profile_integral"]
+__all__ = ["disc", "disc_sigma", "ring", "disc_sound_speed", "disc_scale_height",
+           "vertical_profile_integral"]
 
 _U_MAX = 5.0  # vertical cut in units of H (6e-7 of a Gaussian's mass lies beyond)
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # 1 / golden ratio: the golden-angle fraction
@@ -65,6 +69,7 @@ _DLN = 1e-4  # relative step of the centred difference of ln I
 _TABLE = 20001  # points of the tabulated cumulative mass
 _RING_CUT = 1e-6  # the ring profile is cut where Sigma < this fraction of its peak
 _SAMPLINGS = ("random", "quasi")
+_EDGE_CUT = 3.0  # a rounded edge is cut 3 widths out, where S = (1 + tanh(-3)) / 2 = 0.0025
 _RING_PROFILES = ("gaussian", "green")
 
 
@@ -222,6 +227,53 @@ def _build(name, n, R_lo, R_hi, sigma_fn, dlnsigma_fn, M_gas, *, M, softening, c
                      h=support_radius(m, rho, ngb))
 
 
+def _edge_widths(R_in, R_out, edge_width, kw):
+    """(w_in, w_out) = edge_width times the scale height at each edge (0, 0: sharp)."""
+    if edge_width == 0:
+        return 0.0, 0.0
+    H = disc_scale_height(np.array([R_in, R_out]), **kw)
+    return float(edge_width * H[0]), float(edge_width * H[1])
+
+
+def _disc_shape(R_in, R_out, p, w_in, w_out):
+    """(sigma(R), d ln sigma / d ln R, R_lo, R_hi) of the disc's unnormalised profile."""
+    def sigma(R):
+        R = np.asarray(R, dtype=np.float64)
+        s = (R / R_in) ** (-p)
+        if w_in > 0:
+            s = s * 0.5 * (1.0 + np.tanh((R - R_in) / w_in))
+        if w_out > 0:
+            s = s * 0.5 * (1.0 + np.tanh((R_out - R) / w_out))
+        return s
+
+    def dln(R):
+        R = np.asarray(R, dtype=np.float64)
+        d = np.full(R.shape, -float(p))
+        # d ln S(x) / dx = 1 - tanh x
+        if w_in > 0:
+            d = d + R / w_in * (1.0 - np.tanh((R - R_in) / w_in))
+        if w_out > 0:
+            d = d - R / w_out * (1.0 - np.tanh((R_out - R) / w_out))
+        return d
+
+    return sigma, dln, R_in - _EDGE_CUT * w_in, R_out + _EDGE_CUT * w_out
+
+
+def disc_sigma(R, *, M_disc: float = 0.01, R_in: float = 1.0, R_out: float = 2.5,
+               p: float = 1.0, edge_width: float = 0.0, cs0: float = 0.05, R0: float = 1.0,
+               q: float = 0.25, M: float = 1.0, softening: float = 0.1,
+               G: float = 1.0) -> np.ndarray:
+    """The surface density Sigma(R) of :func:`disc` with these parameters (0 where the disc
+    is cut), normalised to M_disc as the generator does (module docstring)."""
+    kw = {"cs0": cs0, "R0": R0, "q": q, "M": M, "softening": softening, "G": G}
+    sigma, _, lo, hi = _disc_shape(R_in, R_out, p, *_edge_widths(R_in, R_out, edge_width, kw))
+    Rg = np.linspace(lo, hi, _TABLE)
+    dm = 2.0 * math.pi * Rg * sigma(Rg)
+    mass = float(np.sum(0.5 * (dm[1:] + dm[:-1]) * np.diff(Rg)))
+    R = np.asarray(R, dtype=np.float64)
+    return np.where((R >= lo) & (R <= hi), M_disc / mass * sigma(R), 0.0)
+
+
 def _invert_cumulative(Rg, dm, cum, target):
     """R with cumulative mass ``target``: the exact inverse of the trapezoid's piecewise
     quadratic cumulative (the density dm/dR linear in each grid cell)."""
@@ -256,7 +308,7 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
          q: float = 0.25, softening: float = 0.1, sampling: str = "random", G: float = 1.0,
          seed: int = 0, kernel: str = "cubic", n_ngb: float | None = None,
          central_sink: bool = False, planet_mass: float = 0.0,
-         planet_radius: float | None = None) -> Particles:
+         planet_radius: float | None = None, edge_width: float = 0.0) -> Particles:
     """A locally isothermal gas disc, Sigma ∝ R^-p on [R_in, R_out], in equilibrium about a
     softened point mass (module docstring).
 
@@ -267,8 +319,11 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
         external.mass and external.softening; the default 0.1 changes Omega at R = 1 by
         0.75 %, and is accounted for exactly).
     M_disc : the disc's total mass (light: no self-gravity in the equilibrium).
-    R_in, R_out : the sharp inner and outer edges.
+    R_in, R_out : the inner and outer edges (sharp, or the half-height points of rounded ones).
     p : Sigma ∝ R^-p (p = 1: equal mass per unit radius).
+    edge_width : 0 (default) for sharp edges; k > 0 rounds each edge with a tanh step of width
+        k H (H the scale height there), the disc then reaching 3 k H beyond R_in and R_out
+        (:func:`disc_sigma`). The rotation includes the steps' pressure gradient exactly.
     cs0, R0, q : c_s = cs0 (R / R0)^-q, the run's hydro.sound_speed, hydro.R0, hydro.q. The
         defaults give H / R = 0.05 at R = 1 (0.0504 with the softening) rising as R^(1/4) to
         0.063 at R = 2.5.
@@ -294,8 +349,15 @@ def disc(n: int = 20000, *, M: float = 1.0, M_disc: float = 0.01, R_in: float = 
         raise ValueError(f"{name}: R_out = {R_out!r} must be > R_in = {R_in!r}")
     p = _real(f"{name}: p", p)
     sampling = _choice(f"{name}: sampling", sampling, _SAMPLINGS)
-    gas = _build(name, n, R_in, R_out, lambda R: (R / R_in) ** (-p),
-                 lambda R: np.full(np.shape(R), -p), M_disc, M=M, softening=softening,
+    edge_width = _nonnegative(f"{name}: edge_width", edge_width)
+    kw = {"cs0": cs0, "R0": R0, "q": q, "M": M, "softening": softening, "G": G}
+    w_in, w_out = _edge_widths(R_in, R_out, edge_width, kw)
+    sigma_fn, dln_fn, R_lo, R_hi = _disc_shape(R_in, R_out, p, w_in, w_out)
+    if not R_lo > 0:
+        raise ValueError(f"{name}: edge_width = {edge_width!r} rounds the inner edge down to "
+                         f"R = {R_lo:.4g} <= 0 (3 widths of {w_in:.4g} inside R_in = {R_in!r}); "
+                         f"use a smaller edge_width or a larger R_in")
+    gas = _build(name, n, R_lo, R_hi, sigma_fn, dln_fn, M_disc, M=M, softening=softening,
                  cs0=cs0, R0=R0, q=q, G=G, seed=seed, sampling=sampling, kernel=kernel,
                  n_ngb=n_ngb)
     if not isinstance(central_sink, (bool, np.bool_)):
@@ -410,7 +472,8 @@ def _register() -> None:
               "sampling": None, "kernel": None, "n_ngb": None, "n": None}
     register_ics("disc", disc, {**common, "M_disc": "mass", "R_in": "length",
                                 "R_out": "length", "p": None, "central_sink": None,
-                                "planet_mass": "mass", "planet_radius": "length"},
+                                "planet_mass": "mass", "planet_radius": "length",
+                                "edge_width": None},
                  uses_G=True)
     register_ics("ring", ring, {**common, "M_ring": "mass", "R_ring": "length",
                                 "profile": None, "tau0": None, "width": "length"},
