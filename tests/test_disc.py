@@ -408,15 +408,20 @@ def test_problem_files_keep_ics_hydro_and_potential_consistent(name):
     params = _flat(load_config(PROBLEMS / f"{name}.toml").to_dict())
     s = mod.disc_setup(params, name)  # raises if ics.params and [hydro]/[external] differ
     assert s["switch"] == "disc"
-    # alpha_SS ~ 0.01 in the disc at its N = 1e5: alpha_visc <h> / (20 H), <h> the column's
-    # mass-weighted mean of the ICs' h = (3 * 58 m / (4 pi rho))^(1/3) (quadrature over z);
-    # measured 0.0117, 0.0101, 0.0091 at R = 1.3, 1.75, 2.2 (<h>/H = 1.17, 1.01, 0.91)
+    # alpha_SS ~ 0.005 in the disc at its N = 1e5 (alpha_visc = 0.1, Phantom's lowest
+    # meaningful value): alpha_visc <h> / (20 H), <h> the column's mass-weighted mean of the
+    # ICs' h = (3 * 58 m / (4 pi rho))^(1/3) (quadrature over z), Sigma from disc_sigma (the
+    # rounded edges included): measured 0.0059, 0.0051, 0.0047 at R = 1.3, 1.75, 2.2
+    # (<h>/H = 1.18, 1.02, 0.95); bounds 0.0035 .. 0.0075
     if name == "disc":
         n, Md = params["ics.params.n"], params["ics.params.M_disc"]
         Ri, Ro = params["ics.params.R_in"], params["ics.params.R_out"]
         eps2 = s["softening"] ** 2
         for r in (1.3, 1.75, 2.2):
-            sig = Md / (2 * math.pi * Ri * (Ro - Ri)) * Ri / r  # p = 1
+            sig = float(disc_sigma(np.array([r]), M_disc=Md, R_in=Ri, R_out=Ro,
+                                   p=params["ics.params.p"], cs0=s["cs0"], q=s["q"],
+                                   softening=s["softening"],
+                                   edge_width=params.get("ics.params.edge_width", 0.0))[0])
             c2 = (s["cs0"] * r ** -s["q"]) ** 2
             H = float(disc_scale_height(r, cs0=s["cs0"], q=s["q"], softening=s["softening"]))
 
@@ -430,7 +435,7 @@ def test_problem_files_keep_ics_hydro_and_potential_consistent(name):
                 return (3 * 58 * (Md / n) / (4 * math.pi * sig / norm * shape(zz))) ** (1 / 3)
 
             hbar = quad(lambda zz: shape(zz) * h_of(zz), -5 * H, 5 * H)[0] / norm
-            assert 0.007 < s["alpha_visc"] * hbar / (20 * H) < 0.015, (r, hbar / H)
+            assert 0.0035 < s["alpha_visc"] * hbar / (20 * H) < 0.0075, (r, hbar / H)
     bad = dict(params)
     bad["hydro.sound_speed"] = 0.06
     with pytest.raises(ValueError, match="ics.params.cs0 = 0.05 differs from "
@@ -469,9 +474,10 @@ def test_short_disc_run_keeps_its_surface_density_and_angular_momentum(tmp_path)
     m0 = np.sum(first["annuli"]["sigma"][inner] * area[inner])
     m1 = np.sum(last["annuli"]["sigma"][inner] * area[inner])
     # Sigma per interior annulus: the SPH force noise of the disordered start (rms ~4 % of
-    # gravity per particle) and the edges' spreading move mass: measured max 0.125 (N = 2000)
-    # and 0.15 (N = 2500); bound 0.25. The interior's mass: measured -2.5 % (-4.4 %); bound
-    # 10 %. A disc out of equilibrium fails both (v_phi 10 % low: it falls in by ~20 % of R).
+    # gravity per particle) and the edges' spreading move mass: measured max 0.119 (the
+    # problem's rounded edges and linear viscosity; 0.125 with sharp edges, 0.15 at N = 2500);
+    # bound 0.25. The interior's mass: measured -1.1 % (-2.5 % sharp); bound 10 %. A disc out
+    # of equilibrium fails both (v_phi 10 % low: it falls in by ~20 % of R).
     assert res["sigma_max_rel_dev_interior"][-1] < 0.25, res["sigma_max_rel_dev_interior"]
     assert abs(m1 / m0 - 1.0) < 0.10, m1 / m0
     # the viscous reference (analysis/disc.py: the 1D thin-disc equation with the calibrated
@@ -512,6 +518,25 @@ def test_cold_ring_keeps_its_angular_momentum(tmp_path):
     # individual steps: the documented drift, measured 1.5e-4; bound 5e-4 (and > 1e-12:
     # it is not round-off)
     assert 1e-12 < np.max(np.abs(lz_b / lz_b[0] - 1)) < 5e-4
+
+
+@pytest.mark.slow
+def test_ring_without_the_quadratic_viscosity_spreads_closer_to_the_calibration(tmp_path):
+    # The ring of the test below with hydro.visc_beta = 0, the linear viscosity alone that the
+    # calibration nu = alpha_visc c_s <h> / 20 describes: measured/predicted nu 1.29 (1.72 with
+    # Monaghan's beta = 3), L1 against the predicted-nu solution 0.065 and 0.069 at t = 8 and
+    # 16 (0.125, 0.148 with beta = 3). Bounds: the factor within 1.0 .. 1.5, and at least 0.2
+    # below the beta = 3 run's 1.72; L1 with the predicted nu below 0.1.
+    mod = _load("ring")
+    _run("ring.toml", ["ics.params.n=4000", "ics.params.tau0=0.05", "timestepping.t_end=16.0",
+                       "output.times=[0.0, 8.0, 16.0]", "output.checkpoint_interval_s=0",
+                       "timestepping.mode=\"fixed\"", "hydro.visc_beta=0",
+                       f"timestepping.dt_fixed={2 * math.pi / 128!r}"],
+         tmp_path)
+    res = mod.analyse(tmp_path, 0.04)
+    assert 1.0 < res["nu_fit_factor"] < 1.5, res["nu_fit_factor"]
+    assert res["nu_fit_factor"] < 1.72 - 0.2
+    assert max(res["l1_predicted_nu"][1:]) < 0.1, res["l1_predicted_nu"]
 
 
 @pytest.mark.slow

@@ -224,6 +224,30 @@ def test_forces_conserve_momentum_to_round_off(box):
     assert np.all(vs >= 2 * cs * (1 - 1e-12))
 
 
+def test_viscosity_beta_weights_the_quadratic_term_only():
+    # Pi_ij = -(alpha/2) (c_i + c_j - beta w_ij) w_ij / rho_ij for approaching pairs: with no
+    # pressure and no sound speed the whole force is the quadratic term, exactly linear in
+    # beta (0 gives no force; 6 gives twice 3, to round-off); with sound speed and no motion
+    # there is no viscosity at all whatever beta. The Courant signal velocity keeps beta = 3.
+    gt, pos, m, vel, r, P, cs = _gas_state(box=1.0)
+    z = np.zeros_like(P)
+    kw = dict(gamma=5 / 3, alpha=1.0, all_pairs=True)
+    a0, dA0, vs0 = hydro_forces(gt, vel, m, r.h, r.rho, r.omega, z, z, beta_visc=0.0, **kw)
+    a3, dA3, vs3 = hydro_forces(gt, vel, m, r.h, r.rho, r.omega, z, z, beta_visc=3.0, **kw)
+    a6, dA6, _ = hydro_forces(gt, vel, m, r.h, r.rho, r.omega, z, z, beta_visc=6.0, **kw)
+    assert np.all(a0 == 0.0) and np.all(dA0 == 0.0)
+    assert np.abs(a3).max() > 0
+    np.testing.assert_allclose(a6, 2.0 * a3, rtol=1e-12, atol=1e-14 * np.abs(a3).max())
+    np.testing.assert_allclose(dA6, 2.0 * dA3, rtol=1e-12, atol=1e-14 * np.abs(dA3).max())
+    np.testing.assert_array_equal(vs0, vs3)
+    still = np.zeros_like(vel)
+    for b in (0.0, 3.0):
+        a, _, _ = hydro_forces(gt, still, m, r.h, r.rho, r.omega, z, cs, beta_visc=b, **kw)
+        assert np.all(a == 0.0)
+    with pytest.raises(ValueError, match="hydro.visc_beta must be finite and >= 0"):
+        SPH(EOS.adiabatic(5 / 3), beta=-1.0)
+
+
 def _brute_forces(pos, vel, m, h, rho, omega, P, cs, bal, alpha, gamma, box, idx):
     """GADGET-2 eq. 7 and 10 evaluated pair by pair in numpy (the independent reference)."""
     acc = np.zeros((len(idx), 3))

@@ -391,6 +391,10 @@ HYDRO = {
                               "too, no switch, a Shakura-Sunyaev alpha_SS = alpha_visc h / "
                               "(20 H) for discs (Lodato & Price 2010); or none.",
                               choices=("balsara", "cullen_dehnen", "disc", "none")),
+    "visc_beta": Param("float", 3.0, None, "Coefficient beta of the viscosity's signal "
+                       "velocity v_sig = c_i + c_j - beta w_ij (Monaghan 1997: 3, the quadratic "
+                       "term; 0 keeps the linear term alone, the one the disc form's alpha_SS "
+                       "describes; the Courant step always uses 3).", rules=(_ge(0),)),
     "alpha_min": Param("float", 0.0, None, "Floor of the Cullen & Dehnen alpha.",
                        rules=(_ge(0),)),
     "conductivity": Param("float", 0.0, None, "Artificial conductivity alpha_u (Price 2008) "

@@ -1537,7 +1537,7 @@ def _make_sph(cfg: Config, particles: Particles, where: str) -> ForceModule:
         particles.u[gas] = np.maximum(particles.u[gas], hy.min_u)
     return SPH(eos, kernel=hy.kernel, n_ngb=hy.n_ngb, courant=hy.courant, alpha=hy.alpha_visc,
                switch=hy.viscosity_switch, alpha_min=hy.alpha_min, alpha_u=hy.conductivity,
-               box=hy.box, h_min=hy.h_min,
+               beta=hy.visc_beta, box=hy.box, h_min=hy.h_min,
                h_max=hy.h_max if hy.h_max is not None else math.inf,
                h_tolerance=hy.h_tolerance, limiter=hy.limiter, limiter_factor=hy.limiter_factor,
                u_min=hy.min_u)

@@ -11,7 +11,11 @@ Wbar_ij the mean of the kernels at h_i and h_j. Artificial viscosity (Monaghan 1
 velocity; GADGET-2 eq. 14): for approaching pairs (w_ij = v_ij . r_ij / |r_ij| < 0)
 
     Pi_ij = - (alpha_ij / 2) v_sig w_ij / rho_ij * (F_i + F_j) / 2,
-    v_sig = c_i + c_j - 3 w_ij,  rho_ij = (rho_i + rho_j) / 2,  alpha_ij = (alpha_i + alpha_j)/2,
+    v_sig = c_i + c_j - beta w_ij,  rho_ij = (rho_i + rho_j) / 2,  alpha_ij = (alpha_i + alpha_j)/2,
+
+beta = 3 (Monaghan 1997; ``hydro.visc_beta``), the quadratic term's weight: beta = 0 leaves the
+linear term alone, which is what the disc form's alpha_SS calibration describes (Chen & Nixon
+2025 find Phantom's quadratic term too dissipative in discs); the Courant step keeps beta = 3,
 
 with F the Balsara (1995) switch |div v| / (|div v| + |curl v| + 1e-4 c / h) (or 1 when off).
 The disc form (Lodato & Price 2010, sec. 3; Phantom's disc viscosity) applies the same Pi_ij
@@ -49,14 +53,17 @@ __all__ = ["force_kernel"]
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def force_kernel(kind, gamma, gstart, gend, gc, ghw, active, child, nxt, start, count, bmin,
                  bmax, hmax, x, y, z, m, vx, vy, vz, h, rho, omega, P, cs, balsara, alpha,
-                 u, alpha_u, all_pairs, hubble_w, L0, L1, L2, scratch, iscratch, ax, ay, az,
+                 u, alpha_u, all_pairs, beta_visc, hubble_w, L0, L1, L2, scratch, iscratch, ax,
+                 ay, az,
                  dA, vsig, vsig_cd, status):
     """Hydro acceleration (ax, ay, az), entropy rate dA and max signal velocity of every
     active tree-ordered particle. ``status`` is set to 5 for targets whose group overflowed
     the candidate buffers (call again with larger scratch), 0 otherwise. ``scratch`` is
     (18, threads, cap) float64, ``iscratch`` (2, threads, cap) int64. ``u``: internal
     energies, used by the conductivity when ``alpha_u`` > 0. ``all_pairs``: apply the
-    viscosity to receding pairs too (the disc form). ``hubble_w``: w_ij += hubble_w r_ij,
+    viscosity to receding pairs too (the disc form). ``beta_visc``: the coefficient of -w_ij
+    in the viscosity's signal velocity (Monaghan's 3; the Courant step keeps 3). ``hubble_w``:
+    w_ij += hubble_w r_ij,
     the Hubble flow of comoving runs (GADGET-2's hubble_a2 r^2 in v_ij . r_ij). ``vsig_cd``:
     Cullen & Dehnen's (2010, eq. 14) signal speed max_j (c_i + c_j)/2 - min(w_ij, 0), for
     their switch.
@@ -178,8 +185,8 @@ def force_kernel(kind, gamma, gstart, gend, gc, ghw, active, child, nxt, start, 
                 # Pi_ij = 0 for receding pairs (wn = 0), except in the disc form, where the
                 # viscosity acts on every pair so that it is a shear viscosity
                 wv = w if all_pairs else wn
-                visc = -0.25 * (al + cal[jj]) * vs * wv / (0.5 * (rhoi + crho[jj])) \
-                    * 0.5 * (bi + cbal[jj])
+                visc = -0.25 * (al + cal[jj]) * (csum - beta_visc * wn) * wv \
+                    / (0.5 * (rhoi + crho[jj])) * 0.5 * (bi + cbal[jj])
                 vmax = max(vmax, vs)
                 vcd = max(vcd, 0.5 * csum - wn)
                 dwbar = 0.5 * (dwi + dwj)

@@ -147,6 +147,9 @@ class SPH(ForceModule):
         Shakura-Sunyaev alpha, :func:`alpha_ss`; Lodato & Price 2010), or "none".
     alpha_min : floor of the Cullen & Dehnen alpha.
     alpha_u : artificial conductivity (Price 2008), 0 = off.
+    beta : coefficient of -w_ij in the viscosity's signal velocity v_sig = c_i + c_j - beta
+        w_ij (Monaghan 1997: 3, GADGET-2's; 0 keeps the linear term only, the one the disc
+        form's alpha_SS describes; the Courant step always uses 3).
     box : periodic box lengths (None, a number, or three; 0 = open axis).
     h_min, h_max : limits of h; h_tolerance : |dh|/h at convergence.
     limiter : apply the Saitoh & Makino timestep limiter with wake-up (factor ``limiter_factor``).
@@ -164,7 +167,7 @@ class SPH(ForceModule):
 
     def __init__(self, eos: EOS, *, kernel: str = "cubic", n_ngb: float | None = None,
                  courant: float = 0.15, alpha: float = 0.8, switch: str = "balsara",
-                 alpha_min: float = 0.0, alpha_u: float = 0.0, box=None,
+                 alpha_min: float = 0.0, alpha_u: float = 0.0, beta: float = 3.0, box=None,
                  h_min: float = 0.0, h_max: float = math.inf, h_tolerance: float = 1e-5,
                  max_iter: int = 60, limiter: bool = True, limiter_factor: int = 4,
                  u_min: float = 0.0):
@@ -192,6 +195,9 @@ class SPH(ForceModule):
         if not (math.isfinite(alpha_u) and alpha_u >= 0):
             raise ValueError(f"hydro.conductivity must be finite and >= 0, got {alpha_u!r}")
         self.alpha_u = float(alpha_u)
+        if not (math.isfinite(beta) and beta >= 0):
+            raise ValueError(f"hydro.visc_beta must be finite and >= 0, got {beta!r}")
+        self.beta = float(beta)
         from .sph import check_box
 
         self.box = check_box(box)
@@ -420,7 +426,7 @@ class SPH(ForceModule):
             gt, vel_f, mass, h_pred, rho_pred, self._omega, P, cs, gamma=gm,
             balsara=bal, alpha=self._alpha, active=act, kernel=self.kernel, u=u_gas,
             alpha_u=self.alpha_u, return_vsig_cd=True, all_pairs=self.switch == "disc",
-            hubble_w=hub_w)
+            hubble_w=hub_w, beta_visc=self.beta)
         self.h_now = h_pred
         if sg is not None and sg.adaptive_softening:
             # the h of this step
@@ -647,6 +653,8 @@ class SPH(ForceModule):
     def describe(self) -> str:
         lim = (f"limiter x{self.limiter_factor} with wake-up" if self.limiter else "no limiter")
         cond = f", conductivity alpha_u = {self.alpha_u:g}" if self.alpha_u else ""
+        if self.beta != 3.0:
+            cond += f", v_sig = c_i + c_j - {self.beta:g} w_ij in the viscosity"
         box = ("periodic box " + " x ".join(f"{b:g}" for b in self.box)
                if np.any(self.box > 0) else "open boundaries")
         return (f"hydro: SPH ({self.kernel} kernel, {self.n_ngb:g} neighbours, entropy "

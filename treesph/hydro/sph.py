@@ -295,7 +295,7 @@ def density(pos, mass, h=None, *, vel=None, n_ngb: float | None = None, kernel: 
 def hydro_forces(gt: GasTree, vel, mass, h, rho, omega, P, cs, *, gamma: float,
                  balsara=None, alpha=1.0, active=None, kernel: str = "cubic", u=None,
                  alpha_u: float = 0.0, return_vsig_cd: bool = False,
-                 all_pairs: bool = False, hubble_w: float = 0.0):
+                 all_pairs: bool = False, hubble_w: float = 0.0, beta_visc: float = 3.0):
     """Hydro accelerations (N, 3), entropy rates (N,) and signal velocities (N,) of the
     active gas particles (others 0), for a :class:`GasTree` over these particles.
 
@@ -304,7 +304,8 @@ def hydro_forces(gt: GasTree, vel, mass, h, rho, omega, P, cs, *, gamma: float,
     alpha: viscosity alpha, scalar or per particle; u, alpha_u: internal energies and the
     artificial conductivity's alpha (Price 2008; 0 = off); all_pairs: viscosity on receding
     pairs too (the disc form, Lodato & Price 2010); hubble_w: a Hubble flow added to every
-    pair's approach speed, w_ij += hubble_w r_ij (comoving runs). ``return_vsig_cd`` adds a
+    pair's approach speed, w_ij += hubble_w r_ij (comoving runs); beta_visc: the coefficient
+    of -w_ij in the viscosity's signal velocity (Monaghan's 3). ``return_vsig_cd`` adds a
     fourth result, the Cullen & Dehnen signal speed.
     """
     n = gt.tree.n_particles
@@ -322,7 +323,7 @@ def hydro_forces(gt: GasTree, vel, mass, h, rho, omega, P, cs, *, gamma: float,
         raise ValueError("hydro_forces: the conductivity (alpha_u > 0) needs u")
     args = ([to_t(mass), v_t[:, 0].copy(), v_t[:, 1].copy(), v_t[:, 2].copy(), gt.h]
             + [to_t(a) for a in (rho, omega, P, cs, bal, al, uu)]
-            + [float(alpha_u), bool(all_pairs), float(hubble_w)])
+            + [float(alpha_u), bool(all_pairs), float(beta_visc), float(hubble_w)])
     t = gt.tree
     L = gt.box
     ax, ay, az, dA, vs, vcd = (np.zeros(n) for _ in range(6))
