@@ -21,10 +21,15 @@ neighbourhood does: from guesses within 3% it takes 2.6 sums on average against 
 
 One walk per group of targets gathers candidates within a search radius R of the group box
 (``grow`` x the largest trial h); targets whose root lies beyond R retry with a larger R.
-Per target: squared distances to the candidates (a vectorised pass), a branch-free
-compaction of those within the target's own radius, then the iteration runs over that short
-list with branch-free kernel sums (f and f' vanish beyond the support), and one last pass at
-the solution adds div v and curl v.
+The group's list is then cut, once per subgroup of a few neighbouring targets, to the
+candidates within the subgroup's own radius of its box (benchmarks/hydro.py's particles: a
+walk group of ~50 targets shares one walk and a list of ~600 candidates, a subgroup of ~9 a
+list of ~290; ~74 lie within a target's radius). Per target: squared
+distances to the subgroup's list (a vectorised pass), a branch-free compaction of those
+within the target's own radius, then the iteration runs over that short list with
+branch-free kernel sums (f and f' vanish beyond the support), and one last pass at the
+solution, over contiguous copies of the separations and velocity differences (so that it
+vectorises), adds div v and curl v.
 """
 
 from __future__ import annotations
@@ -32,12 +37,13 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 from numba import prange
 
 from .._jit import njit
 from .._softening import FASTMATH
 from ..kernels import kernel_df, kernel_f, kernel_sigma
-from ..tree.neighbours import distances2, gather_within, images_exact, min_image
+from ..tree.neighbours import distances2, gather_within, images_exact, min_image, within_box
 
 __all__ = ["density_kernel"]
 
@@ -115,11 +121,12 @@ def _solve_h(kind, n_ngb, mi, h0, hmin, hmax_search, tol, max_iter, rloc, mloc, 
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
-def _final_sums(kind, h, xi, yi, zi, vxi, vyi, vzi, rloc, mloc, iloc, cidx, cx, cy, cz, vx, vy,
-                vz, n, L0, L1, L2, exact):
+def _final_sums(kind, h, rloc, mloc, dx, dy, dz, ux, uy, uz, n):
     """Sums at the solution h: (sum m f, sum m (3 f + q f'), sum m f'/r (v_j - v_i).r_ij,
-    the three components of sum m f'/r (v_i - v_j) x r_ij, count of r < h). Branch-free
-    (terms vanish for r >= h; r = 0, the target itself, gets no gradient)."""
+    the three components of sum m f'/r (v_i - v_j) x r_ij, count of r < h) over the local
+    list: distances rloc, masses mloc, r_ij = (dx, dy, dz), v_j - v_i = (ux, uy, uz), all
+    contiguous so that the loop vectorises. Branch-free (terms vanish for r >= h; r = 0, the
+    target itself, gets no gradient)."""
     hinv = 1.0 / h
     r_ = 0.0
     dr_ = 0.0
@@ -130,8 +137,6 @@ def _final_sums(kind, h, xi, yi, zi, vxi, vyi, vzi, rloc, mloc, iloc, cidx, cx, 
     cnt = 0
     for q_ in range(n):
         r = rloc[q_]
-        jj = iloc[q_]
-        j = cidx[jj]
         mj = mloc[q_]
         q = r * hinv
         f = kernel_f(kind, q)
@@ -141,28 +146,23 @@ def _final_sums(kind, h, xi, yi, zi, vxi, vyi, vzi, rloc, mloc, iloc, cidx, cx, 
         dr_ += mj * (3.0 * f + q * df)
         # grad_i W_ij = (sigma/h^4) f'(q) r_ij / r, r_ij = r_i - r_j
         fac = mj * df * (1.0 / r if r > 0.0 else 0.0)
-        if exact:
-            rx = xi - cx[jj]
-            ry = yi - cy[jj]
-            rz = zi - cz[jj]
-        else:
-            rx = min_image(xi - cx[jj], L0)
-            ry = min_image(yi - cy[jj], L1)
-            rz = min_image(zi - cz[jj], L2)
-        ux = vx[j] - vxi
-        uy = vy[j] - vyi
-        uz = vz[j] - vzi
-        dv += fac * (ux * rx + uy * ry + uz * rz)
+        rx = dx[q_]
+        ry = dy[q_]
+        rz = dz[q_]
+        vx = ux[q_]
+        vy = uy[q_]
+        vz = uz[q_]
+        dv += fac * (vx * rx + vy * ry + vz * rz)
         # (v_i - v_j) x r_ij
-        c0 += fac * (-uy * rz + uz * ry)
-        c1 += fac * (-uz * rx + ux * rz)
-        c2 += fac * (-ux * ry + uy * rx)
+        c0 += fac * (-vy * rz + vz * ry)
+        c1 += fac * (-vz * rx + vx * rz)
+        c2 += fac * (-vx * ry + vy * rx)
     return r_, dr_, dv, c0, c1, c2, cnt
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend, gc, ghw, active,
-                   child, nxt, start, count, bmin, bmax, hmax, x, y, z, m, vx, vy, vz, h,
+def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend, gc, ghw, substart,
+                   active, child, nxt, start, count, bmin, bmax, x, y, z, m, vx, vy, vz, h,
                    L0, L1, L2, scratch, iscratch, rho, drho_dh, omega, divv, curl, nngb,
                    status):
     """Density, h, Omega, div v, |curl v| of every active tree-ordered particle.
@@ -170,22 +170,15 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
     ``h`` holds the trial supports on entry and the solutions on exit (active only).
     ``hlimit``: largest support allowed (a periodic box limits it to < L/2); ``grow``: the
     search radius is grow x the trial h (a root beyond it retries with a larger one; 1.1 suits
-    a good guess, as in a simulation step, 1.25 a rough one). Per-particle
+    a good guess, as in a simulation step, 1.25 a rough one). Walk groups [gstart, gend)
+    with boxes (gc, ghw); ``substart`` (bool, tree order) marks where the subgroups that share
+    a sub-list begin (every group start among them). Per-particle
     ``status``: 0 converged, 2 not converged in max_iter, 3 clamped at hmin, 4 clamped at
     hlimit, 5 candidate buffer overflow (call again with larger scratch).
-    ``scratch`` (6, threads, cap) float64 and ``iscratch`` (2, threads, cap) int64: per-thread
-    candidate buffers (see :func:`treesph.hydro.sph.scratch`). ``hmax`` (node supports) is not
-    needed by the gather search; it stays in the signature for the callers.
+    ``scratch`` (19, threads, cap) float64 and ``iscratch`` (3, threads, cap) int64: per-thread
+    candidate buffers (see :func:`treesph.hydro.sph.scratch`).
     """
     ng = gstart.shape[0]
-    cx = scratch[0]
-    cy = scratch[1]
-    cz = scratch[2]
-    rl = scratch[3]
-    ml = scratch[4]
-    d2 = scratch[5]
-    ci = iscratch[0]
-    il = iscratch[1]
     sg = kernel_sigma(kind)
     for g in prange(ng):
         tid = numba.get_thread_id()
@@ -200,14 +193,33 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                 status[k] = 1  # pending
         if not any_active:
             continue
-        cxt = cx[tid]
-        cyt = cy[tid]
-        czt = cz[tid]
-        rlt = rl[tid]
-        mlt = ml[tid]
-        ilt = il[tid]
-        cit = ci[tid]
-        d2t = d2[tid]
+        # the group's candidates (positions at their image nearest the group centre, tree
+        # index, and their velocities and masses copied once for all the group's targets)
+        cxt = scratch[0, tid]
+        cyt = scratch[1, tid]
+        czt = scratch[2, tid]
+        cvx = scratch[3, tid]
+        cvy = scratch[4, tid]
+        cvz = scratch[5, tid]
+        cmt = scratch[6, tid]
+        cit = iscratch[0, tid]
+        # a subgroup's sub-list (positions, index into the group's list)
+        sxt = scratch[7, tid]
+        syt = scratch[8, tid]
+        szt = scratch[9, tid]
+        sjt = iscratch[1, tid]
+        # one target: squared distances to the sub-list, then its local list (r, m, index
+        # into the group's list, r_ij, v_j - v_i)
+        d2t = scratch[10, tid]
+        rlt = scratch[11, tid]
+        mlt = scratch[12, tid]
+        ilt = iscratch[2, tid]
+        dxl = scratch[13, tid]
+        dyl = scratch[14, tid]
+        dzl = scratch[15, tid]
+        uxl = scratch[16, tid]
+        uyl = scratch[17, tid]
+        uzl = scratch[18, tid]
         R = min(grow * hg, hlimit)
         while True:
             nc = gather_within(gc[g, 0], gc[g, 1], gc[g, 2], ghw[g, 0], ghw[g, 1], ghw[g, 2],
@@ -222,51 +234,102 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
             # candidates are stored at their image nearest the group centre: that is every
             # target's nearest image when R + the group's extent stays below half the box
             exact = images_exact(R, ghw[g, 0], ghw[g, 1], ghw[g, 2], L0, L1, L2)
-            for k in range(s, e):
-                if not (active[k] and status[k] == 1):
+            for jj in range(nc):
+                j = cit[jj]
+                cvx[jj] = vx[j]
+                cvy[jj] = vy[j]
+                cvz[jj] = vz[j]
+                cmt[jj] = m[j]
+            e0 = s
+            while e0 < e:
+                # the subgroup [s0, e0): its pending targets' box and largest search radius
+                s0 = e0
+                e0 = s0 + 1
+                while e0 < e and not substart[e0]:
+                    e0 += 1
+                anyp = False
+                lo0 = lo1 = lo2 = np.inf
+                hi0 = hi1 = hi2 = -np.inf
+                hs = 0.0
+                for k in range(s0, e0):
+                    if active[k] and status[k] == 1:
+                        anyp = True
+                        lo0 = min(lo0, x[k])
+                        hi0 = max(hi0, x[k])
+                        lo1 = min(lo1, y[k])
+                        hi1 = max(hi1, y[k])
+                        lo2 = min(lo2, z[k])
+                        hi2 = max(hi2, z[k])
+                        hs = max(hs, h[k])
+                if not anyp:
                     continue
-                xi = x[k]
-                yi = y[k]
-                zi = z[k]
-                # own search radius: room to grow by ``grow``, within the group's
-                Rk = min(grow * h[k], R)
-                R2 = Rk * Rk
-                distances2(xi, yi, zi, cxt, cyt, czt, nc, L0, L1, L2, exact, d2t)
-                # compaction without a branch: always write, advance when inside
-                # (nl <= jj < nc <= cap, so the write stays in the buffer)
-                nl = 0
-                for jj in range(nc):
-                    dd = d2t[jj]
-                    rlt[nl] = dd
-                    ilt[nl] = jj
-                    nl += dd < R2
-                for q_ in range(nl):
-                    rlt[q_] = math.sqrt(rlt[q_])
-                    mlt[q_] = m[cit[ilt[q_]]]
-                mk = m[k]
-                hk, st = _solve_h(kind, n_ngb, mk, h[k], hmin, Rk, tol, max_iter, rlt, mlt, nl)
-                if st == 1:
-                    if Rk >= hlimit:
-                        st = 4
-                        hk = hlimit
-                    else:
-                        h[k] = Rk
-                        retry = True
+                Rs = min(grow * hs, R)
+                ns = within_box(cxt, cyt, czt, nc, 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1),
+                                0.5 * (lo2 + hi2), 0.5 * (hi0 - lo0), 0.5 * (hi1 - lo1),
+                                0.5 * (hi2 - lo2), Rs * Rs, L0, L1, L2, exact, sxt, syt, szt,
+                                sjt)
+                for k in range(s0, e0):
+                    if not (active[k] and status[k] == 1):
                         continue
-                h[k] = hk
-                status[k] = st
-                r_, dr_, dv, c0, c1, c2, cnt = _final_sums(
-                    kind, hk, xi, yi, zi, vx[k], vy[k], vz[k], rlt, mlt, ilt, cit, cxt, cyt,
-                    czt, vx, vy, vz, nl, L0, L1, L2, exact)
-                hinv = 1.0 / hk
-                h4 = hinv * hinv * hinv * hinv
-                rk = sg * r_ * hinv * hinv * hinv
-                rho[k] = rk
-                drho_dh[k] = -sg * dr_ * h4
-                omega[k] = 1.0 + hk / (3.0 * rk) * drho_dh[k]
-                divv[k] = sg * h4 * dv / rk
-                curl[k] = sg * h4 * math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / rk
-                nngb[k] = cnt
+                    xi = x[k]
+                    yi = y[k]
+                    zi = z[k]
+                    # own search radius: room to grow by ``grow``, within the group's
+                    Rk = min(grow * h[k], R)
+                    R2 = Rk * Rk
+                    distances2(xi, yi, zi, sxt, syt, szt, ns, L0, L1, L2, exact, d2t)
+                    # compaction without a branch: always write, advance when inside
+                    # (nl <= jj < ns <= cap, so the write stays in the buffer)
+                    nl = 0
+                    for jj in range(ns):
+                        dd = d2t[jj]
+                        rlt[nl] = dd
+                        ilt[nl] = sjt[jj]
+                        nl += dd < R2
+                    for q_ in range(nl):
+                        rlt[q_] = math.sqrt(rlt[q_])
+                        mlt[q_] = cmt[ilt[q_]]
+                    hk, st = _solve_h(kind, n_ngb, m[k], h[k], hmin, Rk, tol, max_iter, rlt,
+                                      mlt, nl)
+                    if st == 1:
+                        if Rk >= hlimit:
+                            st = 4
+                            hk = hlimit
+                        else:
+                            h[k] = Rk
+                            retry = True
+                            continue
+                    h[k] = hk
+                    status[k] = st
+                    # separation vectors and velocity differences into contiguous arrays, so
+                    # that the last sums vectorise
+                    vxi = vx[k]
+                    vyi = vy[k]
+                    vzi = vz[k]
+                    for q_ in range(nl):
+                        jj = ilt[q_]
+                        if exact:
+                            dxl[q_] = xi - cxt[jj]
+                            dyl[q_] = yi - cyt[jj]
+                            dzl[q_] = zi - czt[jj]
+                        else:
+                            dxl[q_] = min_image(xi - cxt[jj], L0)
+                            dyl[q_] = min_image(yi - cyt[jj], L1)
+                            dzl[q_] = min_image(zi - czt[jj], L2)
+                        uxl[q_] = cvx[jj] - vxi
+                        uyl[q_] = cvy[jj] - vyi
+                        uzl[q_] = cvz[jj] - vzi
+                    r_, dr_, dv, c0, c1, c2, cnt = _final_sums(kind, hk, rlt, mlt, dxl, dyl, dzl,
+                                                               uxl, uyl, uzl, nl)
+                    hinv = 1.0 / hk
+                    h4 = hinv * hinv * hinv * hinv
+                    rk = sg * r_ * hinv * hinv * hinv
+                    rho[k] = rk
+                    drho_dh[k] = -sg * dr_ * h4
+                    omega[k] = 1.0 + hk / (3.0 * rk) * drho_dh[k]
+                    divv[k] = sg * h4 * dv / rk
+                    curl[k] = sg * h4 * math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / rk
+                    nngb[k] = cnt
             if not retry:
                 break
             hg = 0.0

@@ -24,6 +24,13 @@ from .forces import force_kernel
 __all__ = ["DensityResult", "GasTree", "check_box", "density", "hydro_forces"]
 
 DEFAULT_GROUP = 32  # targets per walk: small groups waste fewer candidates on SPH searches
+# the density's walk groups and subgroups (GasTree._density_groups): one walk per ~50 targets
+# (group_size 64), its candidate list cut once per subgroup of ~9 targets (tree groups of
+# size 12) to their own box. Measured at N = 2e5 and 1e6, one thread: walk groups of 48-128
+# and subgroups of 8-16 all within ~5% (the noise of the loaded machine), groups of 32 with
+# no subgroups 15% slower (docs/benchmarks/hydro.md)
+DENSITY_GROUP = 64
+DENSITY_SUBGROUP = 12
 _CAP0 = 4096  # initial candidate buffer per thread (grown on overflow)
 
 
@@ -47,10 +54,26 @@ def _refresh_hmax(start, count, child, nxt, h, hmax):
             hmax[i] = v
 
 
-def scratch(cap: int, rows: int = 6):
-    """Per-thread candidate buffers for the density (6 rows), force (18) and limiter kernels."""
+@njit(cache=True, parallel=True)
+def _caller_rows(perm, f, i):
+    """Rows of tree-ordered arrays (f float64, i int64, shape (rows, N)) in the caller's
+    order, in one parallel pass (out[:, perm[k]] = a[:, k], as Octree.to_caller_order)."""
+    fo = np.empty_like(f)
+    io = np.empty_like(i)
+    for k in numba.prange(perm.shape[0]):
+        p = perm[k]
+        for r in range(f.shape[0]):
+            fo[r, p] = f[r, k]
+        for r in range(i.shape[0]):
+            io[r, p] = i[r, k]
+    return fo, io
+
+
+def scratch(cap: int, rows: int = 19, irows: int = 2):
+    """Per-thread candidate buffers (float64, int64) for the density (19 and 3 rows), force
+    (18, 2), interpolation and limiter kernels."""
     nt = numba.get_num_threads()
-    return np.empty((rows, nt, cap)), np.empty((2, nt, cap), np.int64)
+    return np.empty((rows, nt, cap)), np.empty((irows, nt, cap), np.int64)
 
 
 def check_box(box) -> np.ndarray:
@@ -136,9 +159,27 @@ class GasTree:
         ghmax = np.empty(ng)
         group_boxes(self.gstart, self.gend, t.x, t.y, t.z, t.hsml, self.gc, self.ghw, ghmax)
         self.h = t.hsml.copy()  # tree order
+        self._dgroups = None
         # the largest support for which every neighbour has one periodic image
         per = self.box[self.box > 0]
         self.hlimit = 0.5 * float(per.min()) * (1.0 - 1e-12) if per.size else np.inf
+
+    def _density_groups(self):
+        """(gstart, gend, centres, half-widths, subgroup starts) of the density's walk:
+        groups of :data:`DENSITY_GROUP`, subgroups the tree groups of
+        :data:`DENSITY_SUBGROUP` (nested in them; cut at group starts where a sibling run
+        straddles two groups). Built on first use, then kept (positions do not change)."""
+        if self._dgroups is None:
+            t = self.tree
+            gs, ge = t.groups(DENSITY_GROUP)
+            gc = np.empty((gs.shape[0], 3))
+            ghw = np.empty((gs.shape[0], 3))
+            group_boxes(gs, ge, t.x, t.y, t.z, t.hsml, gc, ghw, np.empty(gs.shape[0]))
+            sub = np.zeros(t.n_particles, np.bool_)
+            sub[t.groups(DENSITY_SUBGROUP)[0]] = True
+            sub[gs] = True
+            self._dgroups = (gs, ge, gc, ghw, sub)
+        return self._dgroups
 
     def set_soft(self, soft_shared):
         """New softening supports (tree order of :attr:`shared`, every particle) and the
@@ -208,13 +249,14 @@ def _run_density(gt: GasTree, kind, n_ngb, tol, max_iter, hmin, hmax, active_t, 
     rho, drho, omega, divv, curl, nngb, status = out
     cap = _CAP0
     act = active_t.copy()
+    gs, ge, gc, ghw, sub = gt._density_groups()
+    vx, vy, vz = (np.ascontiguousarray(v_t[:, a]) for a in range(3))
     while True:
         density_kernel(kind, float(n_ngb), float(tol), int(max_iter), float(hmin), hlim,
-                       float(grow), gt.gstart, gt.gend, gt.gc, gt.ghw, act, t.child, t.next,
-                       t.start, t.count, t.bmin, t.bmax, t.hmax, t.x, t.y, t.z, m_t,
-                       v_t[:, 0].copy(), v_t[:, 1].copy(), v_t[:, 2].copy(), gt.h,
-                       L[0], L[1], L[2], *scratch(cap), rho, drho, omega, divv, curl, nngb,
-                       status)
+                       float(grow), gs, ge, gc, ghw, sub, act, t.child, t.next, t.start,
+                       t.count, t.bmin, t.bmax, t.x, t.y, t.z, m_t, vx, vy, vz, gt.h,
+                       L[0], L[1], L[2], *scratch(cap, 19, 3), rho, drho, omega, divv, curl,
+                       nngb, status)
         over = act & (status == 5)
         if not over.any():
             break
@@ -280,13 +322,18 @@ def density(pos, mass, h=None, *, vel=None, n_ngb: float | None = None, kernel: 
     m_t = gt.tree_order(mass)
     v_t = gt.tree_order(vel)
     act_t = gt.tree_order(act)
-    out = [np.zeros(n) for _ in range(5)] + [np.zeros(n, np.int64), np.full(n, -1, np.int64)]
+    fo = np.zeros((6, n))  # rho, drho/dh, omega, div v, |curl v|, then h
+    io = np.zeros((2, n), np.int64)  # n_neighbours, status
+    io[1] = -1
+    out = [fo[0], fo[1], fo[2], fo[3], fo[4], io[0], io[1]]
     if not search_growth > 1.0:
         raise ValueError(f"density: search_growth must be > 1, got {search_growth!r}")
     _run_density(gt, KERNELS[kernel], n_ngb, tol, max_iter, h_min, h_max, act_t, m_t, v_t, out,
                  grow=search_growth)
-    rho, drho, omega, divv, curl, nngb, status = (gt.caller_order(a) for a in out)
-    h_out = gt.caller_order(gt.h)
+    fo[5] = gt.h
+    fo, io = _caller_rows(gt.tree.perm, fo, io)
+    rho, drho, omega, divv, curl, h_out = fo
+    nngb, status = io
     status[~act] = -1
     return DensityResult(rho=rho, h=h_out, omega=omega, divv=divv, curl=curl, drho_dh=drho,
                          n_neighbours=nngb, status=status)

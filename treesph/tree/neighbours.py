@@ -10,6 +10,9 @@ loops then test exact distances on that list. Two searches (DESIGN.md, "The octr
 - **symmetric** (forces): when that distance is < max(radius, h_j); nodes are pruned with
   max(radius, node hmax).
 
+The density cuts a group's list once more per subgroup of a few targets
+(:func:`within_box`), so that each target scans a shorter list.
+
 Periodic boxes (``box`` > 0 per axis) use the minimum image. The gap between two intervals
 along an axis grows with the distance of their centres, so wrapping the centre difference into
 [-L/2, L/2] gives the nearest image of a node (or particle) to the group box exactly, for any
@@ -24,7 +27,7 @@ import numpy as np
 
 from .._jit import njit
 
-__all__ = ["gather_candidates", "gather_within", "group_boxes", "min_image"]
+__all__ = ["gather_candidates", "gather_within", "group_boxes", "min_image", "within_box"]
 
 
 @njit(cache=True)
@@ -217,6 +220,48 @@ def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, b
             n += e0 * e0 + e1 * e1 + e2 * e2 < r2
         i = nxt[i]
     return n
+
+
+@njit(cache=True, inline="always")
+def within_box(cx, cy, cz, nc, b0, b1, b2, w0, w1, w2, r2, L0, L1, L2, exact, sx, sy, sz, sj):
+    """Copy to (sx, sy, sz, sj) the candidates (cx, cy, cz)[:nc] whose distance to the box of
+    centre (b0, b1, b2) and half-widths (w0, w1, w2) is below sqrt(r2), in their order, with
+    their index jj; returns their number. A sub-list of a group's list for a few of its
+    targets (the box of those targets, r2 their largest search radius squared): every
+    candidate within that radius of one of them is kept. The box distance is measured from
+    the stored image (every target's nearest when ``exact``, see :func:`images_exact`), else
+    from the image nearest the box centre, which is never farther from the box than a
+    target's nearest image of the candidate is from that target. Branch-free
+    compaction (always write, advance when inside): buffers of nc entries suffice.
+    """
+    ns = 0
+    if exact:
+        for jj in range(nc):
+            px = cx[jj]
+            py = cy[jj]
+            pz = cz[jj]
+            g0 = max(0.0, abs(px - b0) - w0)
+            g1 = max(0.0, abs(py - b1) - w1)
+            g2 = max(0.0, abs(pz - b2) - w2)
+            sx[ns] = px
+            sy[ns] = py
+            sz[ns] = pz
+            sj[ns] = jj
+            ns += g0 * g0 + g1 * g1 + g2 * g2 < r2
+    else:
+        for jj in range(nc):
+            px = cx[jj]
+            py = cy[jj]
+            pz = cz[jj]
+            g0 = max(0.0, abs(min_image(px - b0, L0)) - w0)
+            g1 = max(0.0, abs(min_image(py - b1, L1)) - w1)
+            g2 = max(0.0, abs(min_image(pz - b2, L2)) - w2)
+            sx[ns] = px
+            sy[ns] = py
+            sz[ns] = pz
+            sj[ns] = jj
+            ns += g0 * g0 + g1 * g1 + g2 * g2 < r2
+    return ns
 
 
 @njit(cache=True, inline="always")
