@@ -11,7 +11,9 @@ EOS, ``point_mass`` external potential) and measures:
   requirement says;
 - the total angular momentum L_z(t) from diagnostics.csv (every synchronised row; the
   snapshots' sum m (x v_y - y v_x) agrees), as |L_z(t) / L_z(0) - 1|;
-- per annulus at every snapshot: <h> (mean over its particles: the mass-weighted mean over the
+- per annulus at every snapshot: the random motions (mass-weighted rms of v_R and v_z, in units
+  of c_s at the end: SPH force noise drives them, and they spread the disc), <h> (mean over its
+  particles: the mass-weighted mean over the
   column, which is what the vertically integrated viscous stress averages), the scale height
   H = c_s / Omega (c_s from the EOS, Omega of the softened point mass at the midplane), the
   measured thickness sqrt(<z^2>) / H, and the predicted Shakura-Sunyaev alpha of the
@@ -172,10 +174,14 @@ def annuli(gas, edges) -> dict:
         zrms = np.sqrt(np.bincount(idx[ok], weights=(m * z * z)[ok], minlength=nb) / mass)
         zmean = np.bincount(idx[ok], weights=(m * z)[ok], minlength=nb) / mass
         Rm = np.bincount(idx[ok], weights=(m * R)[ok], minlength=nb) / mass
+        vx, vy, vz = gas["vel"].T
+        vR = (x * vx + y * vy) / np.where(R > 0, R, 1.0)
+        vRrms = np.sqrt(np.bincount(idx[ok], weights=(m * vR * vR)[ok], minlength=nb) / mass)
+        vzrms = np.sqrt(np.bincount(idx[ok], weights=(m * vz * vz)[ok], minlength=nb) / mass)
     Rc = 0.5 * (edges[1:] + edges[:-1])
     Rm = np.where(cnt > 0, Rm, Rc)
     return {"edges": edges, "R": Rc, "R_mass": Rm, "sigma": mass / area, "count": cnt,
-            "h_mean": hmean, "z_rms": zrms, "z_mean": zmean}
+            "h_mean": hmean, "z_rms": zrms, "z_mean": zmean, "vR_rms": vRrms, "vz_rms": vzrms}
 
 
 def sigma_initial(R, s):
@@ -320,7 +326,11 @@ def analyse(run_dir, edge: float = EDGE, nbins: int = NBINS) -> dict:
         "alpha_ss_final": {"R": Rc[inner], "alpha_ss": final["alpha_ss"][inner]
                            if final["alpha_ss"] is not None else None,
                            "h_over_H": final["annuli"]["h_mean"][inner] / H[inner],
-                           "z_rms_over_H": final["annuli"]["z_rms"][inner] / H[inner]},
+                           "z_rms_over_H": final["annuli"]["z_rms"][inner] / H[inner],
+                           "vR_rms_over_cs": final["annuli"]["vR_rms"][inner]
+                           / sound_speed(Rc[inner], s),
+                           "vz_rms_over_cs": final["annuli"]["vz_rms"][inner]
+                           / sound_speed(Rc[inner], s)},
         "alpha_ss_initial": {"alpha_ss": rows[0]["alpha_ss"][inner]
                              if rows[0]["alpha_ss"] is not None else None,
                              "h_over_H": rows[0]["annuli"]["h_mean"][inner] / H[inner],
@@ -368,6 +378,10 @@ def _print(res) -> None:
               f"(<h>/H {np.nanmin(a0['h_over_H']):.2f} .. {np.nanmax(a0['h_over_H']):.2f}); "
               f"end: {np.nanmin(a1['alpha_ss']):.4f} .. {np.nanmax(a1['alpha_ss']):.4f} "
               f"(<h>/H {np.nanmin(a1['h_over_H']):.2f} .. {np.nanmax(a1['h_over_H']):.2f})")
+    print(f"  random motions at the end (mass-weighted rms over the interior annuli): v_R "
+          f"{np.nanmin(a1['vR_rms_over_cs']):.2f} .. {np.nanmax(a1['vR_rms_over_cs']):.2f} c_s, "
+          f"v_z {np.nanmin(a1['vz_rms_over_cs']):.2f} .. {np.nanmax(a1['vz_rms_over_cs']):.2f} "
+          f"c_s")
     print(f"  thickness sqrt(<z^2>)/H: t = 0 {np.nanmin(a0['z_rms_over_H']):.3f} .. "
           f"{np.nanmax(a0['z_rms_over_H']):.3f}; end {np.nanmin(a1['z_rms_over_H']):.3f} .. "
           f"{np.nanmax(a1['z_rms_over_H']):.3f}")
