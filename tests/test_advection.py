@@ -3,22 +3,13 @@ invariance, and better than grid advection at equal resolution (one crossing, sm
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 
-ANALYSIS = Path(__file__).resolve().parents[1] / "analysis"
+from _analysis import load_analysis  # noqa: E402
 
 
-def _load(name):
-    if str(ANALYSIS) not in sys.path:
-        sys.path.insert(0, str(ANALYSIS))
-    spec = importlib.util.spec_from_file_location(f"_analysis_{name}", ANALYSIS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+_load = load_analysis  # analysis/<name>.py as a module
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,7 @@ measuring; each comment says why it is where it is.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,18 +36,10 @@ from treesph.ics.disc import (disc, disc_scale_height, disc_sigma, ring,  # noqa
                               vertical_profile_integral)
 from treesph.simulation import Simulation, State
 
-ROOT = Path(__file__).resolve().parent.parent
-ANALYSIS = ROOT / "analysis"
-PROBLEMS = ROOT / "problems"
+from _analysis import PROBLEMS, load_analysis  # noqa: E402
 
 
-def _load(name):
-    if str(ANALYSIS) not in sys.path:
-        sys.path.insert(0, str(ANALYSIS))
-    spec = importlib.util.spec_from_file_location(f"_analysis_{name}", ANALYSIS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+_load = load_analysis  # analysis/<name>.py as a module
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,26 +8,14 @@ documented ones. Bounds were set after measuring; each comment says why a bound 
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-ANALYSIS = ROOT / "analysis"
-PROBLEMS = ROOT / "problems"
+from _analysis import PROBLEMS, load_analysis, momentum_ratio  # noqa: E402
 
 
-def _load(name):
-    if str(ANALYSIS) not in sys.path:
-        sys.path.insert(0, str(ANALYSIS))
-    spec = importlib.util.spec_from_file_location(f"_analysis_{name}", ANALYSIS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+_load = load_analysis  # analysis/<name>.py as a module
 
 
 common = _load("_hydro_common")
@@ -102,14 +90,6 @@ def test_sod_energy_conserved(sod_res):
     assert abs(sod_res["summary"].energy_error) < 1e-3
 
 
-def _momentum_ratio(summary):
-    """max_t |sum m v| over sum m|v| at the end, from a run's diagnostics and last snapshot."""
-    d = common.read_diagnostics(summary.diagnostics)
-    p = np.sqrt(d["p_x"] ** 2 + d["p_y"] ** 2 + d["p_z"] ** 2)
-    gas = common.load_gas(summary.snapshots[-1])
-    return float(np.max(p)) / float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
-
-
 def test_sod_momentum_block_steps(sod_res):
     # The periodic tube holds two interfaces that are mirror images, and the pair forces are
     # antisymmetric, so the total momentum stays at round-off even with block steps (measured
@@ -118,15 +98,7 @@ def test_sod_momentum_block_steps(sod_res):
     # kick given to one side of a pair only, gives far more. (Without such a symmetry, pairs in
     # different bins are kicked at different times and exchange momentum at the leapfrog's
     # truncation order, as in GADGET-2, SWIFT and Phantom with individual steps.)
-    assert _momentum_ratio(sod_res["summary"]) < 1e-12
-
-
-def _momentum_change_ratio(summary):
-    """max_t |p(t) - p(0)| over sum m|v| at the end."""
-    d = common.read_diagnostics(summary.diagnostics)
-    dp = np.sqrt(sum((d[k] - d[k][0]) ** 2 for k in ("p_x", "p_y", "p_z")))
-    gas = common.load_gas(summary.snapshots[-1])
-    return float(np.max(dp)) / float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
+    assert momentum_ratio(sod_res["summary"]) < 1e-12
 
 
 @pytest.mark.parametrize("mode", ["fixed", "block"])
@@ -144,7 +116,7 @@ def test_sod_momentum_without_symmetry(mode, tmp_path):
         PROBLEMS / "sod.toml",
         [f"ics.params.n={SOD_N}", "ics.params.v_L=0.3", "timestepping.t_end=0.1",
          "output.times=[0.1]"] + steps, tmp_path)
-    assert _momentum_change_ratio(summary) < (1e-12 if mode == "fixed" else 2e-4)
+    assert momentum_ratio(summary, change=True) < (1e-12 if mode == "fixed" else 2e-4)
 
 
 # ---------------------------------------------------------------------------------- Sedov
@@ -211,11 +183,7 @@ def test_sedov_momentum(sedov_res):
     # force that is not antisymmetric, or a kick applied to one side of a pair only in a
     # symmetric set-up, gives far more. (Without the symmetry, block steps themselves exchange
     # momentum across time levels at the leapfrog's truncation order.)
-    d = common.read_diagnostics(s.diagnostics)
-    p = np.sqrt(d["p_x"] ** 2 + d["p_y"] ** 2 + d["p_z"] ** 2)
-    gas = common.load_gas(s.snapshots[-1])
-    scale = float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
-    assert np.max(p) < 1e-12 * scale, (np.max(p), scale)
+    assert momentum_ratio(s) < 1e-12
 
 
 # --------------------------------------------------------------------------------- slow

@@ -7,25 +7,13 @@ computed as the documented ones. Bounds were set after measuring; each says why 
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
-import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-ANALYSIS = ROOT / "analysis"
-PROBLEMS = ROOT / "problems"
+from _analysis import PROBLEMS, load_analysis, momentum_ratio  # noqa: E402
 
 
-def _load(name):
-    if str(ANALYSIS) not in sys.path:
-        sys.path.insert(0, str(ANALYSIS))
-    spec = importlib.util.spec_from_file_location(f"_analysis_{name}", ANALYSIS / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+_load = load_analysis  # analysis/<name>.py as a module
 
 
 common = _load("_hydro_common")
@@ -90,11 +78,7 @@ def test_noh_energy_and_momentum(noh_res):
     # The sphere is cut from a centrosymmetric lattice with v = -v0 r_hat, and the pair forces
     # are antisymmetric: momentum stays at round-off even with block steps (measured
     # |p| / sum m|v| = 4.7e-15). 1e-12 allows the summation order of ~100 steps.
-    d = common.read_diagnostics(s.diagnostics)
-    p = np.sqrt(d["p_x"] ** 2 + d["p_y"] ** 2 + d["p_z"] ** 2)
-    gas = common.load_gas(s.snapshots[-1])
-    scale = float(np.sum(gas["mass"] * np.linalg.norm(gas["vel"], axis=1)))
-    assert np.max(p) < 1e-12 * scale, (np.max(p), scale)
+    assert momentum_ratio(s) < 1e-12
 
 
 @pytest.mark.slow
