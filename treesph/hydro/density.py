@@ -163,8 +163,8 @@ def _final_sums(kind, h, rloc, mloc, dx, dy, dz, ux, uy, uz, n):
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend, gc, ghw, substart,
                    active, child, nxt, start, count, bmin, bmax, x, y, z, m, vx, vy, vz, h,
-                   L0, L1, L2, scratch, iscratch, rho, drho_dh, omega, divv, curl, nngb,
-                   status):
+                   L0, L1, L2, scratch, iscratch, operm, rho, drho_dh, omega, divv, curl, nngb,
+                   hout, stout, status):
     """Density, h, Omega, div v, |curl v| of every active tree-ordered particle.
 
     ``h`` holds the trial supports on entry and the solutions on exit (active only).
@@ -177,9 +177,14 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
     hlimit, 5 candidate buffer overflow (call again with larger scratch).
     ``scratch`` (19, threads, cap) float64 and ``iscratch`` (3, threads, cap) int64: per-thread
     candidate buffers (see :func:`treesph.hydro.sph.scratch`).
+    Results (rho, drho_dh, omega, divv, curl, nngb, and copies of h and status in ``hout``,
+    ``stout``) go to index ``operm[k]`` of target k, the caller's order when ``operm`` is the
+    tree's perm, so that no scatter pass follows (the stores overlap the sums); an empty
+    ``operm`` writes them at k (tree order: ``hout``, ``stout`` may then be ``h``, ``status``).
     """
     ng = gstart.shape[0]
     sg = kernel_sigma(kind)
+    scatter = operm.shape[0] > 0
     for g in prange(ng):
         tid = numba.get_thread_id()
         s = gstart[g]
@@ -229,13 +234,16 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                 for k in range(s, e):
                     if active[k] and status[k] == 1:
                         status[k] = 5
+                        stout[operm[k] if scatter else k] = 5
                 break
             retry = False
             # candidates are stored at their image nearest the group centre: that is every
             # target's nearest image when R + the group's extent stays below half the box
             exact = images_exact(R, ghw[g, 0], ghw[g, 1], ghw[g, 2], L0, L1, L2)
             for jj in range(nc):
-                j = cit[jj]
+                # unsigned: indexing skips numba's negative-index fix-up (the indices here
+                # are >= 0), which kept these gathers slow
+                j = np.uint64(cit[jj])
                 cvx[jj] = vx[j]
                 cvy[jj] = vy[j]
                 cvz[jj] = vz[j]
@@ -267,7 +275,7 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                 ns = within_box(cxt, cyt, czt, nc, 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1),
                                 0.5 * (lo2 + hi2), 0.5 * (hi0 - lo0), 0.5 * (hi1 - lo1),
                                 0.5 * (hi2 - lo2), Rs * Rs, L0, L1, L2, exact, sxt, syt, szt,
-                                sjt)
+                                sjt, d2t)
                 for k in range(s0, e0):
                     if not (active[k] and status[k] == 1):
                         continue
@@ -279,16 +287,20 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                     R2 = Rk * Rk
                     distances2(xi, yi, zi, sxt, syt, szt, ns, L0, L1, L2, exact, d2t)
                     # compaction without a branch: always write, advance when inside
-                    # (nl <= jj < ns <= cap, so the write stays in the buffer)
+                    # (nl <= jj < ns <= cap, so the write stays in the buffer); only the
+                    # position in the sub-list is stored, the rest is gathered for the kept
                     nl = 0
                     for jj in range(ns):
-                        dd = d2t[jj]
-                        rlt[nl] = dd
-                        ilt[nl] = sjt[jj]
-                        nl += dd < R2
+                        ilt[nl] = jj
+                        nl += d2t[jj] < R2
+                    for q_ in range(nl):
+                        jj = np.uint64(ilt[q_])
+                        rlt[q_] = d2t[jj]
+                        ilt[q_] = sjt[jj]  # now the index into the group's list
                     for q_ in range(nl):
                         rlt[q_] = math.sqrt(rlt[q_])
-                        mlt[q_] = cmt[ilt[q_]]
+                    for q_ in range(nl):
+                        mlt[q_] = cmt[np.uint64(ilt[q_])]
                     hk, st = _solve_h(kind, n_ngb, m[k], h[k], hmin, Rk, tol, max_iter, rlt,
                                       mlt, nl)
                     if st == 1:
@@ -306,16 +318,21 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                     vxi = vx[k]
                     vyi = vy[k]
                     vzi = vz[k]
-                    for q_ in range(nl):
-                        jj = ilt[q_]
-                        if exact:
+                    # (the test of ``exact`` outside the loops: numba left it inside)
+                    if exact:
+                        for q_ in range(nl):
+                            jj = np.uint64(ilt[q_])
                             dxl[q_] = xi - cxt[jj]
                             dyl[q_] = yi - cyt[jj]
                             dzl[q_] = zi - czt[jj]
-                        else:
+                    else:
+                        for q_ in range(nl):
+                            jj = np.uint64(ilt[q_])
                             dxl[q_] = min_image(xi - cxt[jj], L0)
                             dyl[q_] = min_image(yi - cyt[jj], L1)
                             dzl[q_] = min_image(zi - czt[jj], L2)
+                    for q_ in range(nl):
+                        jj = np.uint64(ilt[q_])
                         uxl[q_] = cvx[jj] - vxi
                         uyl[q_] = cvy[jj] - vyi
                         uzl[q_] = cvz[jj] - vzi
@@ -324,12 +341,16 @@ def density_kernel(kind, n_ngb, tol, max_iter, hmin, hlimit, grow, gstart, gend,
                     hinv = 1.0 / hk
                     h4 = hinv * hinv * hinv * hinv
                     rk = sg * r_ * hinv * hinv * hinv
-                    rho[k] = rk
-                    drho_dh[k] = -sg * dr_ * h4
-                    omega[k] = 1.0 + hk / (3.0 * rk) * drho_dh[k]
-                    divv[k] = sg * h4 * dv / rk
-                    curl[k] = sg * h4 * math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / rk
-                    nngb[k] = cnt
+                    dk = -sg * dr_ * h4
+                    o = operm[k] if scatter else k
+                    rho[o] = rk
+                    drho_dh[o] = dk
+                    omega[o] = 1.0 + hk / (3.0 * rk) * dk
+                    divv[o] = sg * h4 * dv / rk
+                    curl[o] = sg * h4 * math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) / rk
+                    nngb[o] = cnt
+                    hout[o] = hk
+                    stout[o] = st
             if not retry:
                 break
             hg = 0.0

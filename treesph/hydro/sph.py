@@ -32,6 +32,10 @@ DEFAULT_GROUP = 32  # targets per walk: small groups waste fewer candidates on S
 DENSITY_GROUP = 64
 DENSITY_SUBGROUP = 12
 _CAP0 = 4096  # initial candidate buffer per thread (grown on overflow)
+# the density's buffer rows are padded by this many entries (5 cache lines) so that they do
+# not all start at the same offset modulo 4 KiB: rows 32 KiB apart compete for the same L1
+# sets and alias in the store-to-load check (measured ~3% on the kernel, one thread)
+_DPAD = 40
 
 
 @njit(cache=True, parallel=False)
@@ -55,18 +59,20 @@ def _refresh_hmax(start, count, child, nxt, h, hmax):
 
 
 @njit(cache=True, parallel=True)
-def _caller_rows(perm, f, i):
-    """Rows of tree-ordered arrays (f float64, i int64, shape (rows, N)) in the caller's
-    order, in one parallel pass (out[:, perm[k]] = a[:, k], as Octree.to_caller_order)."""
-    fo = np.empty_like(f)
-    io = np.empty_like(i)
+def _tree_inputs(perm, mass, vel, h, act, m_t, vx, vy, vz, h_t, act_t):
+    """The density's inputs in tree order (a_t[k] = a[perm[k]], as Octree.to_tree_order), in
+    one parallel pass: mass, the three velocity components apart (contiguous), h, and the
+    active mask (skipped when ``act`` is empty: every particle active, ``act_t`` preset)."""
+    every = act.shape[0] == 0
     for k in numba.prange(perm.shape[0]):
         p = perm[k]
-        for r in range(f.shape[0]):
-            fo[r, p] = f[r, k]
-        for r in range(i.shape[0]):
-            io[r, p] = i[r, k]
-    return fo, io
+        m_t[k] = mass[p]
+        vx[k] = vel[p, 0]
+        vy[k] = vel[p, 1]
+        vz[k] = vel[p, 2]
+        h_t[k] = h[p]
+        if not every:
+            act_t[k] = act[p]
 
 
 def scratch(cap: int, rows: int = 19, irows: int = 2):
@@ -160,6 +166,9 @@ class GasTree:
         group_boxes(self.gstart, self.gend, t.x, t.y, t.z, t.hsml, self.gc, self.ghw, ghmax)
         self.h = t.hsml.copy()  # tree order
         self._dgroups = None
+        # the density's per-thread buffers, kept between calls (so one GasTree serves one
+        # density call at a time)
+        self._dscratch = None
         # the largest support for which every neighbour has one periodic image
         per = self.box[self.box > 0]
         self.hlimit = 0.5 * float(per.min()) * (1.0 - 1e-12) if per.size else np.inf
@@ -241,27 +250,43 @@ def _initial_h(pos, mass, n_ngb):
     return (3.0 * n_ngb * mass / (4.0 * np.pi * rho)) ** (1.0 / 3.0)
 
 
-def _run_density(gt: GasTree, kind, n_ngb, tol, max_iter, hmin, hmax, active_t, m_t, v_t,
-                 out, grow: float = 1.25):
+def _density_pass(gt: GasTree, kind, n_ngb, tol, max_iter, hmin, hmax, act, m_t, vx, vy, vz,
+                  operm, out, hout, stout, status, grow):
+    """density_kernel over the active (tree order) targets, again with 4x larger candidate
+    buffers for those that overflowed them. ``gt.h`` holds the trial supports (tree order)
+    and gets the solutions; ``out`` (rho, drho_dh, omega, divv, curl, nngb), ``hout`` and
+    ``stout`` are written at ``operm`` (empty: tree order); ``status`` (tree order) is the
+    kernel's own."""
     t = gt.tree
     L = gt.box
     hlim = min(float(hmax), gt.hlimit)
-    rho, drho, omega, divv, curl, nngb, status = out
-    cap = _CAP0
-    act = active_t.copy()
     gs, ge, gc, ghw, sub = gt._density_groups()
-    vx, vy, vz = (np.ascontiguousarray(v_t[:, a]) for a in range(3))
+    # the buffers are kept on the tree (fresh ones would page-fault anew every call), one row
+    # per thread: new ones when the thread count changed
+    if gt._dscratch is None or gt._dscratch[0].shape[1] != numba.get_num_threads():
+        gt._dscratch = scratch(_CAP0 + _DPAD, 19, 3)
     while True:
         density_kernel(kind, float(n_ngb), float(tol), int(max_iter), float(hmin), hlim,
                        float(grow), gs, ge, gc, ghw, sub, act, t.child, t.next, t.start,
                        t.count, t.bmin, t.bmax, t.x, t.y, t.z, m_t, vx, vy, vz, gt.h,
-                       L[0], L[1], L[2], *scratch(cap, 19, 3), rho, drho, omega, divv, curl,
-                       nngb, status)
+                       L[0], L[1], L[2], *gt._dscratch, operm, *out, hout, stout, status)
         over = act & (status == 5)
         if not over.any():
             break
         act = over
-        cap *= 4
+        gt._dscratch = scratch(4 * (gt._dscratch[0].shape[2] - _DPAD) + _DPAD, 19, 3)
+
+
+def _run_density(gt: GasTree, kind, n_ngb, tol, max_iter, hmin, hmax, active_t, m_t, v_t,
+                 out, grow: float = 1.25):
+    """Density of the active targets, every array in tree order: ``out`` = (rho, drho_dh,
+    omega, divv, curl, nngb, status) of the targets; ``gt.h`` trial supports in, solutions
+    out."""
+    rho, drho, omega, divv, curl, nngb, status = out
+    vx, vy, vz = (np.ascontiguousarray(v_t[:, a]) for a in range(3))
+    _density_pass(gt, kind, n_ngb, tol, max_iter, hmin, hmax, np.ascontiguousarray(active_t),
+                  m_t, vx, vy, vz, np.empty(0, np.int64), (rho, drho, omega, divv, curl, nngb),
+                  gt.h, status, status, grow)
 
 
 def density(pos, mass, h=None, *, vel=None, n_ngb: float | None = None, kernel: str = "cubic",
@@ -308,34 +333,42 @@ def density(pos, mass, h=None, *, vel=None, n_ngb: float | None = None, kernel: 
         i = int(np.argmax(~(np.isfinite(h) & (h > 0))))
         raise ValueError(f"density: h must be finite and > 0; particle index {i} has {h[i]!r}")
     vel = np.zeros((n, 3)) if vel is None else np.ascontiguousarray(vel, dtype=np.float64)
-    if active is None:
-        act = np.ones(n, dtype=np.bool_)
-    else:
+    if vel.shape != (n, 3):
+        raise ValueError(f"density: vel must have shape ({n}, 3), got {vel.shape}")
+    if active is not None:
         a = np.asarray(active)
-        act = a.astype(np.bool_) if a.dtype == np.bool_ else np.zeros(n, np.bool_)
-        if a.dtype != np.bool_:
+        if a.dtype == np.bool_:
+            if a.shape != (n,):
+                raise ValueError(f"density: a boolean active mask must have shape ({n},), got "
+                                 f"{a.shape}")
+            act = np.ascontiguousarray(a)
+        else:
+            act = np.zeros(n, np.bool_)
             act[a] = True
-    gt = gas_tree if gas_tree is not None else GasTree(pos, mass, h, box=box,
-                                                        group_size=group_size)
-    if gas_tree is not None:
-        gt.set_h(gt.tree_order(h))
-    m_t = gt.tree_order(mass)
-    v_t = gt.tree_order(vel)
-    act_t = gt.tree_order(act)
-    fo = np.zeros((6, n))  # rho, drho/dh, omega, div v, |curl v|, then h
-    io = np.zeros((2, n), np.int64)  # n_neighbours, status
-    io[1] = -1
-    out = [fo[0], fo[1], fo[2], fo[3], fo[4], io[0], io[1]]
+    if gas_tree is not None and gas_tree.tree.n_particles != n:
+        raise ValueError(f"density: gas_tree holds {gas_tree.tree.n_particles} particles, pos "
+                         f"{n}")
     if not search_growth > 1.0:
         raise ValueError(f"density: search_growth must be > 1, got {search_growth!r}")
-    _run_density(gt, KERNELS[kernel], n_ngb, tol, max_iter, h_min, h_max, act_t, m_t, v_t, out,
-                 grow=search_growth)
-    fo[5] = gt.h
-    fo, io = _caller_rows(gt.tree.perm, fo, io)
-    rho, drho, omega, divv, curl, h_out = fo
-    nngb, status = io
-    status[~act] = -1
-    return DensityResult(rho=rho, h=h_out, omega=omega, divv=divv, curl=curl, drho_dh=drho,
+    gt = gas_tree if gas_tree is not None else GasTree(pos, mass, h, box=box,
+                                                        group_size=group_size)
+    # the inputs in tree order in one pass; h goes to gt.h (the node hmax are not refreshed:
+    # the gather search does not use them, and the solutions replace these h anyway)
+    perm = gt.tree.perm
+    m_t, vx, vy, vz = (np.empty(n) for _ in range(4))
+    every = active is None
+    act_t = np.ones(n, np.bool_) if every else np.empty(n, np.bool_)
+    _tree_inputs(perm, mass, vel, h, np.empty(0, np.bool_) if every else act, m_t, vx, vy, vz,
+                 gt.h, act_t)
+    # the results, in the caller's order (the kernel writes them there); only the inactive
+    # keep these initial values: 0, their given h, status -1
+    new = np.empty if every else np.zeros
+    out = tuple(new(n) for _ in range(5)) + (new(n, np.int64),)
+    status = np.full(n, -1, np.int64)
+    _density_pass(gt, KERNELS[kernel], n_ngb, tol, max_iter, h_min, h_max, act_t, m_t, vx, vy,
+                  vz, perm, out, h, status, np.empty(n, np.int64), search_growth)
+    rho, drho, omega, divv, curl, nngb = out
+    return DensityResult(rho=rho, h=h, omega=omega, divv=divv, curl=curl, drho_dh=drho,
                          n_neighbours=nngb, status=status)
 
 

@@ -197,33 +197,46 @@ def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, b
         uni = ((L0 == 0.0 or (lo0 - s0 - c0 > -0.5 * L0 and hi0 - s0 - c0 < 0.5 * L0))
                and (L1 == 0.0 or (lo1 - s1 - c1 > -0.5 * L1 and hi1 - s1 - c1 < 0.5 * L1))
                and (L2 == 0.0 or (lo2 - s2 - c2 > -0.5 * L2 and hi2 - s2 - c2 < 0.5 * L2)))
-        for k in range(a, b):
-            if uni:
-                t0 = s0
-                t1 = s1
-                t2 = s2
-            else:
-                t0 = _shift(x[k] - c0, L0)
-                t1 = _shift(y[k] - c1, L1)
-                t2 = _shift(z[k] - c2, L2)
-            px = x[k] - t0
-            py = y[k] - t1
-            pz = z[k] - t2
-            e0 = max(0.0, abs(px - c0) - hw0)
-            e1 = max(0.0, abs(py - c1) - hw1)
-            e2 = max(0.0, abs(pz - c2) - hw2)
-            # always write, advance only when inside: no mispredicted branch
-            cx[n] = px
-            cy[n] = py
-            cz[n] = pz
-            cidx[n] = k
-            n += e0 * e0 + e1 * e1 + e2 * e2 < r2
+        # two loops (the test of ``uni`` stays out of them) over unsigned indices (numba's
+        # fix-up of negative indices, never needed here, doubled the loops' instructions)
+        if uni:
+            for k in range(a, b):
+                ku = np.uint64(k)
+                nu = np.uint64(n)
+                px = x[ku] - s0
+                py = y[ku] - s1
+                pz = z[ku] - s2
+                e0 = max(0.0, abs(px - c0) - hw0)
+                e1 = max(0.0, abs(py - c1) - hw1)
+                e2 = max(0.0, abs(pz - c2) - hw2)
+                # always write, advance only when inside: no mispredicted branch
+                cx[nu] = px
+                cy[nu] = py
+                cz[nu] = pz
+                cidx[nu] = k
+                n += e0 * e0 + e1 * e1 + e2 * e2 < r2
+        else:
+            for k in range(a, b):
+                ku = np.uint64(k)
+                nu = np.uint64(n)
+                px = x[ku] - _shift(x[ku] - c0, L0)
+                py = y[ku] - _shift(y[ku] - c1, L1)
+                pz = z[ku] - _shift(z[ku] - c2, L2)
+                e0 = max(0.0, abs(px - c0) - hw0)
+                e1 = max(0.0, abs(py - c1) - hw1)
+                e2 = max(0.0, abs(pz - c2) - hw2)
+                cx[nu] = px
+                cy[nu] = py
+                cz[nu] = pz
+                cidx[nu] = k
+                n += e0 * e0 + e1 * e1 + e2 * e2 < r2
         i = nxt[i]
     return n
 
 
 @njit(cache=True, inline="always")
-def within_box(cx, cy, cz, nc, b0, b1, b2, w0, w1, w2, r2, L0, L1, L2, exact, sx, sy, sz, sj):
+def within_box(cx, cy, cz, nc, b0, b1, b2, w0, w1, w2, r2, L0, L1, L2, exact, sx, sy, sz, sj,
+               tmp):
     """Copy to (sx, sy, sz, sj) the candidates (cx, cy, cz)[:nc] whose distance to the box of
     centre (b0, b1, b2) and half-widths (w0, w1, w2) is below sqrt(r2), in their order, with
     their index jj; returns their number. A sub-list of a group's list for a few of its
@@ -231,36 +244,29 @@ def within_box(cx, cy, cz, nc, b0, b1, b2, w0, w1, w2, r2, L0, L1, L2, exact, sx
     candidate within that radius of one of them is kept. The box distance is measured from
     the stored image (every target's nearest when ``exact``, see :func:`images_exact`), else
     from the image nearest the box centre, which is never farther from the box than a
-    target's nearest image of the candidate is from that target. Branch-free
-    compaction (always write, advance when inside): buffers of nc entries suffice.
+    target's nearest image of the candidate is from that target. Two passes: the squared
+    box distances into ``tmp`` (a loop that vectorises), then a branch-free compaction
+    (always write, advance when inside): buffers of nc entries suffice.
     """
-    ns = 0
     if exact:
         for jj in range(nc):
-            px = cx[jj]
-            py = cy[jj]
-            pz = cz[jj]
-            g0 = max(0.0, abs(px - b0) - w0)
-            g1 = max(0.0, abs(py - b1) - w1)
-            g2 = max(0.0, abs(pz - b2) - w2)
-            sx[ns] = px
-            sy[ns] = py
-            sz[ns] = pz
-            sj[ns] = jj
-            ns += g0 * g0 + g1 * g1 + g2 * g2 < r2
+            g0 = max(0.0, abs(cx[jj] - b0) - w0)
+            g1 = max(0.0, abs(cy[jj] - b1) - w1)
+            g2 = max(0.0, abs(cz[jj] - b2) - w2)
+            tmp[jj] = g0 * g0 + g1 * g1 + g2 * g2
     else:
         for jj in range(nc):
-            px = cx[jj]
-            py = cy[jj]
-            pz = cz[jj]
-            g0 = max(0.0, abs(min_image(px - b0, L0)) - w0)
-            g1 = max(0.0, abs(min_image(py - b1, L1)) - w1)
-            g2 = max(0.0, abs(min_image(pz - b2, L2)) - w2)
-            sx[ns] = px
-            sy[ns] = py
-            sz[ns] = pz
-            sj[ns] = jj
-            ns += g0 * g0 + g1 * g1 + g2 * g2 < r2
+            g0 = max(0.0, abs(min_image(cx[jj] - b0, L0)) - w0)
+            g1 = max(0.0, abs(min_image(cy[jj] - b1, L1)) - w1)
+            g2 = max(0.0, abs(min_image(cz[jj] - b2, L2)) - w2)
+            tmp[jj] = g0 * g0 + g1 * g1 + g2 * g2
+    ns = 0
+    for jj in range(nc):
+        sx[ns] = cx[jj]
+        sy[ns] = cy[jj]
+        sz[ns] = cz[jj]
+        sj[ns] = jj
+        ns += tmp[jj] < r2
     return ns
 
 
