@@ -150,6 +150,22 @@ def _shift(d, L):
     return 0.0
 
 
+@njit(cache=True, inline="always")
+def _append_near(px, py, pz, k, n, c0, c1, c2, hw0, hw1, hw2, r2, cx, cy, cz, cidx):
+    """Write candidate k at (px, py, pz) to slot n and return n + 1 if it lies within
+    sqrt(r2) of the box (c, hw), else n: always write, advance only when inside (no
+    mispredicted branch; the caller keeps n + the leaf's size within the buffers)."""
+    nu = np.uint64(n)
+    e0 = max(0.0, abs(px - c0) - hw0)
+    e1 = max(0.0, abs(py - c1) - hw1)
+    e2 = max(0.0, abs(pz - c2) - hw2)
+    cx[nu] = px
+    cy[nu] = py
+    cz[nu] = pz
+    cidx[nu] = k
+    return n + (e0 * e0 + e1 * e1 + e2 * e2 < r2)
+
+
 @njit(cache=True)
 def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, bmin, bmax,
                   x, y, z, L0, L1, L2, cx, cy, cz, cidx):
@@ -202,34 +218,14 @@ def gather_within(c0, c1, c2, hw0, hw1, hw2, radius, child, nxt, start, count, b
         if uni:
             for k in range(a, b):
                 ku = np.uint64(k)
-                nu = np.uint64(n)
-                px = x[ku] - s0
-                py = y[ku] - s1
-                pz = z[ku] - s2
-                e0 = max(0.0, abs(px - c0) - hw0)
-                e1 = max(0.0, abs(py - c1) - hw1)
-                e2 = max(0.0, abs(pz - c2) - hw2)
-                # always write, advance only when inside: no mispredicted branch
-                cx[nu] = px
-                cy[nu] = py
-                cz[nu] = pz
-                cidx[nu] = k
-                n += e0 * e0 + e1 * e1 + e2 * e2 < r2
+                n = _append_near(x[ku] - s0, y[ku] - s1, z[ku] - s2, k, n, c0, c1, c2, hw0,
+                                 hw1, hw2, r2, cx, cy, cz, cidx)
         else:
             for k in range(a, b):
                 ku = np.uint64(k)
-                nu = np.uint64(n)
-                px = x[ku] - _shift(x[ku] - c0, L0)
-                py = y[ku] - _shift(y[ku] - c1, L1)
-                pz = z[ku] - _shift(z[ku] - c2, L2)
-                e0 = max(0.0, abs(px - c0) - hw0)
-                e1 = max(0.0, abs(py - c1) - hw1)
-                e2 = max(0.0, abs(pz - c2) - hw2)
-                cx[nu] = px
-                cy[nu] = py
-                cz[nu] = pz
-                cidx[nu] = k
-                n += e0 * e0 + e1 * e1 + e2 * e2 < r2
+                n = _append_near(x[ku] - _shift(x[ku] - c0, L0), y[ku] - _shift(y[ku] - c1, L1),
+                                 z[ku] - _shift(z[ku] - c2, L2), k, n, c0, c1, c2, hw0, hw1,
+                                 hw2, r2, cx, cy, cz, cidx)
         i = nxt[i]
     return n
 
